@@ -1,0 +1,21 @@
+"""dqnav: strapdown inertial navigation algorithms in the language of dual quaternions."""
+
+from . import motions as motions
+from ._checks import checked as checked
+from ._dual_quaternion import DualQuaternion as DualQuaternion
+from ._dual_quaternion import dual_cross as dual_cross
+from ._dual_quaternion import exp_dual as exp_dual
+from ._dual_quaternion import exp_dual_closed_form as exp_dual_closed_form
+from ._dual_quaternion import log_dual as log_dual
+from ._increments import increments as increments
+from ._kinematics import solve_kinematics as solve_kinematics
+from ._quaternion import cross as cross
+from ._quaternion import exp_rotation as exp_rotation
+from ._quaternion import log_rotation as log_rotation
+from ._quaternion import matrix_to_quat as matrix_to_quat
+from ._quaternion import qconj as qconj
+from ._quaternion import qmul as qmul
+from ._quaternion import qrotate as qrotate
+from ._quaternion import quat_to_matrix as quat_to_matrix
+
+__version__ = "0.1.0"

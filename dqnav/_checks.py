@@ -1,0 +1,90 @@
+"""Input validation shared by the public functions.
+
+Shapes are checked eagerly, at trace time, so a wrong shape is refused under ``jit`` too.
+Values (NaN, infinities, non-positive steps) are checked whenever the array is concrete, i.e.
+outside ``jit``; inside ``jit`` wrap the call with :func:`dqnav.checked` (``checkify``) to
+have the same checks raised at run time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.experimental import checkify
+
+__all__ = ["check_last_axis", "check_finite", "check_positive", "is_concrete", "checked"]
+
+# True while a function is being traced under ``checked``: only then are traced values checked
+# with ``checkify.check`` (a bare ``check`` under plain ``jit`` is an error in JAX).
+_FUNCTIONALIZED = contextvars.ContextVar("dqnav_checkify", default=False)
+
+
+def is_concrete(x) -> bool:
+    """True if ``x`` holds values now (not a tracer inside jit/vmap/grad)."""
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_last_axis(x, size: int, name: str):
+    """Return ``jnp.asarray(x)``, refusing anything whose last axis is not ``size``."""
+    x = jnp.asarray(x)
+    if x.ndim == 0 or x.shape[-1] != size:
+        raise ValueError(f"{name} must have shape (..., {size}), got shape {tuple(x.shape)}")
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.result_type(float))
+    return x
+
+
+def check_finite(x, name: str):
+    """Refuse NaN or infinite values: eagerly when concrete, via checkify when traced."""
+    x = jnp.asarray(x)
+    if is_concrete(x):
+        bad = ~np.isfinite(np.asarray(x))
+        if bad.any():
+            where = np.argwhere(bad)[0].tolist()
+            raise ValueError(
+                f"{name} contains NaN or infinite values ({int(bad.sum())} entries, "
+                f"first at index {where}); dqnav refuses non-finite data"
+            )
+    elif _FUNCTIONALIZED.get():
+        checkify.check(jnp.all(jnp.isfinite(x)), f"{name} contains NaN or infinite values")
+    return x
+
+
+def check_positive(x, name: str):
+    """Refuse non-positive (or non-finite) scalars/arrays: eagerly when concrete."""
+    if is_concrete(x):
+        arr = np.asarray(x)
+        if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+            raise ValueError(f"{name} must be positive and finite, got {x!r}")
+    elif _FUNCTIONALIZED.get():
+        checkify.check(jnp.all(jnp.asarray(x) > 0), f"{name} must be positive")
+    return x
+
+
+def checked(fn):
+    """``checkify`` a dqnav function so its value checks raise under ``jit`` as well.
+
+    Example: ``err, out = jax.jit(dqnav.checked(dqnav.integrate))(alg, p, b)``;
+    ``err.throw()`` raises if any input was NaN or infinite.
+    """
+
+    @functools.wraps(fn)
+    def traced(*args, **kwargs):
+        with _functionalized():
+            return fn(*args, **kwargs)
+
+    return checkify.checkify(traced, errors=checkify.user_checks)
+
+
+@contextlib.contextmanager
+def _functionalized():
+    token = _FUNCTIONALIZED.set(True)
+    try:
+        yield
+    finally:
+        _FUNCTIONALIZED.reset(token)

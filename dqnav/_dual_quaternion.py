@@ -1,0 +1,207 @@
+"""Biquaternions θ = Λ + sM (s² = 0): the rotation and the apparent velocity together.
+
+SPEC.md §1: Λ is the unit quaternion of the body frame E relative to the inertial frame I, and
+M = ½ W_I ∘ Λ = ½ Λ ∘ W_E carries the apparent velocity (1.4). The kinematic equations (1.5)
+read 2θ̇ = θ ∘ (ω + s a).
+
+The dual exponential and logarithm (SPEC.md §3) are obtained from the real ones by
+forward-mode differentiation — the Kotelnikov–Study transference principle: for analytic f,
+f(x + s y) = f(x) + s f'(x) y, i.e. ``jax.jvp(f, (x,), (y,))``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from ._checks import check_last_axis
+from ._quaternion import cross, exp_rotation, log_rotation, qconj, qmul
+
+__all__ = [
+    "DualQuaternion",
+    "exp_dual",
+    "log_dual",
+    "exp_dual_closed_form",
+    "dual_cross",
+]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class DualQuaternion:
+    """A biquaternion θ = Λ + sM.
+
+    Attributes:
+        real: Λ, shape (..., 4), scalar first; the attitude of E relative to I.
+        dual: M, shape (..., 4); M = ½ W_I ∘ Λ = ½ Λ ∘ W_E (1.4).
+
+    ``a @ b`` is the biquaternion product (Λ_a + sM_a) ∘ (Λ_b + sM_b)
+    = Λ_a∘Λ_b + s(Λ_a∘M_b + M_a∘Λ_b).
+    """
+
+    real: jax.Array
+    dual: jax.Array
+
+    def __post_init__(self):
+        # Skip checks for the placeholder leaves JAX uses while flattening/unflattening.
+        r, d = self.real, self.dual
+        if hasattr(r, "shape") and hasattr(d, "shape"):
+            if r.shape[-1:] != (4,) or d.shape[-1:] != (4,):
+                raise ValueError(
+                    "DualQuaternion parts must have shape (..., 4); got real "
+                    f"{tuple(r.shape)} and dual {tuple(d.shape)}"
+                )
+
+    # --- construction -------------------------------------------------------------------------
+    @staticmethod
+    def identity(batch_shape=(), dtype=None) -> DualQuaternion:
+        """The unit biquaternion 1 + s0, broadcast to ``batch_shape``."""
+        dtype = dtype or jnp.result_type(float)
+        real = jnp.zeros((*batch_shape, 4), dtype).at[..., 0].set(1)
+        return DualQuaternion(real, jnp.zeros((*batch_shape, 4), dtype))
+
+    @staticmethod
+    def from_attitude_velocity(attitude, velocity_I) -> DualQuaternion:
+        """θ with Λ = attitude (..., 4) and apparent velocity W_I (..., 3): M = ½ W_I ∘ Λ."""
+        attitude = check_last_axis(attitude, 4, "attitude")
+        velocity_I = check_last_axis(velocity_I, 3, "velocity_I")
+        attitude, w = jnp.broadcast_arrays(attitude, _pad_pure(velocity_I))
+        return DualQuaternion(attitude, 0.5 * qmul(w, attitude))
+
+    @staticmethod
+    def from_attitude_velocity_E(attitude, velocity_E) -> DualQuaternion:
+        """θ with Λ = attitude and body-frame apparent velocity W_E: M = ½ Λ ∘ W_E."""
+        attitude = check_last_axis(attitude, 4, "attitude")
+        velocity_E = check_last_axis(velocity_E, 3, "velocity_E")
+        attitude, w = jnp.broadcast_arrays(attitude, _pad_pure(velocity_E))
+        return DualQuaternion(attitude, 0.5 * qmul(attitude, w))
+
+    # --- algebra ------------------------------------------------------------------------------
+    def __matmul__(self, other: DualQuaternion) -> DualQuaternion:
+        return self.multiply(other)
+
+    def multiply(self, other: DualQuaternion) -> DualQuaternion:
+        """Biquaternion product ``self ∘ other``."""
+        return DualQuaternion(
+            qmul(self.real, other.real),
+            qmul(self.real, other.dual) + qmul(self.dual, other.real),
+        )
+
+    def conjugate(self) -> DualQuaternion:
+        """θ̄ = Λ̄ + s M̄ (the inverse of a unit biquaternion)."""
+        return DualQuaternion(qconj(self.real), qconj(self.dual))
+
+    def inverse(self) -> DualQuaternion:
+        """θ⁻¹ for any θ with non-zero real part: Λ⁻¹ − s Λ⁻¹ M Λ⁻¹."""
+        n2 = jnp.sum(self.real**2, axis=-1, keepdims=True)
+        r_inv = qconj(self.real) / n2
+        return DualQuaternion(r_inv, -qmul(qmul(r_inv, self.dual), r_inv))
+
+    def norm_squared(self) -> tuple[jax.Array, jax.Array]:
+        """Dual number θ∘θ̄ = |Λ|² + s 2 Λ·M, as a pair of arrays of shape (...,)."""
+        return (
+            jnp.sum(self.real**2, axis=-1),
+            2.0 * jnp.sum(self.real * self.dual, axis=-1),
+        )
+
+    def normalize(self) -> DualQuaternion:
+        """Project onto the unit biquaternions: |Λ| = 1 and Λ·M = 0.
+
+        Divides by the dual norm (|Λ| + s Λ·M/|Λ|), which to first order is the nearest unit
+        biquaternion; the attitude and the apparent velocity (1.4) are preserved.
+        """
+        n = jnp.linalg.norm(self.real, axis=-1, keepdims=True)
+        real = self.real / n
+        dual = self.dual / n
+        dual = dual - jnp.sum(real * dual, axis=-1, keepdims=True) * real
+        return DualQuaternion(real, dual)
+
+    # --- views (1.4) --------------------------------------------------------------------------
+    @property
+    def attitude(self) -> jax.Array:
+        """Λ, (..., 4): the attitude of E relative to I."""
+        return self.real
+
+    def velocity_I(self) -> jax.Array:
+        """W_I = 2 vect(M ∘ Λ̄) (1.4), shape (..., 3)."""
+        return 2.0 * qmul(self.dual, qconj(self.real))[..., 1:]
+
+    def velocity_E(self) -> jax.Array:
+        """W_E = 2 vect(Λ̄ ∘ M) (1.4), shape (..., 3)."""
+        return 2.0 * qmul(qconj(self.real), self.dual)[..., 1:]
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Batch shape (without the trailing 4)."""
+        return tuple(self.real.shape[:-1])
+
+    @property
+    def dtype(self):
+        return self.real.dtype
+
+    def __getitem__(self, index) -> DualQuaternion:
+        if not isinstance(index, tuple):
+            index = (index,)
+        index = (*index, slice(None))
+        return DualQuaternion(self.real[index], self.dual[index])
+
+    def __repr__(self) -> str:
+        return f"DualQuaternion(shape={self.shape}, real={self.real!r}, dual={self.dual!r})"
+
+
+def _pad_pure(v):
+    return jnp.concatenate([jnp.zeros_like(v[..., :1]), v], axis=-1)
+
+
+def dual_cross(x, x0, y, y0):
+    """Dual vector product (x + s x°) × (y + s y°) = x×y + s(x×y° + x°×y)."""
+    return cross(x, y), cross(x, y0) + cross(x0, y)
+
+
+def exp_dual(phi, phi0) -> DualQuaternion:
+    """ϑ = λ + s m of the dual rotation vector Φ = φ + s φ° (SPEC.md §3).
+
+    Computed as the forward-mode derivative of the real exponential, m = d/dε λ(φ + εφ°)
+    (transference). phi, phi0: (..., 3). Returns a unit biquaternion.
+    """
+    phi = check_last_axis(phi, 3, "phi")
+    phi0 = check_last_axis(phi0, 3, "phi0")
+    phi, phi0 = jnp.broadcast_arrays(phi, phi0)
+    lam, m = jax.jvp(exp_rotation, (phi,), (phi0,))
+    return DualQuaternion(lam, m)
+
+
+def log_dual(theta: DualQuaternion) -> tuple[jax.Array, jax.Array]:
+    """Dual rotation vector (φ, φ°) of a unit biquaternion: the inverse of :func:`exp_dual`.
+
+    φ has angle in [0, π]; computed as the jvp of the real logarithm along M.
+    """
+    return jax.jvp(log_rotation, (theta.real,), (theta.dual,))
+
+
+def exp_dual_closed_form(phi, phi0) -> DualQuaternion:
+    """SPEC.md §3 written out (corrected), for testing :func:`exp_dual`.
+
+    λ₀ = cos(φ/2), λ_j = α φ_j, m₀ = −½ α d, m_j = α φ°_j − β d φ_j with d = φ·φ°,
+    α = sin(φ/2)/φ, β = (sin(φ/2)/φ − ½ cos(φ/2))/φ². Uses the stated series for small φ.
+    """
+    phi = check_last_axis(phi, 3, "phi")
+    phi0 = check_last_axis(phi0, 3, "phi0")
+    x = jnp.sum(phi * phi, axis=-1, keepdims=True)
+    d = jnp.sum(phi * phi0, axis=-1, keepdims=True)
+    small = x < 1e-2
+    xs = jnp.where(small, jnp.ones_like(x), x)
+    n = jnp.sqrt(xs)
+    xz = jnp.where(small, x, jnp.zeros_like(x))
+    c = jnp.where(small, 1 - xz / 8 + xz**2 / 384 - xz**3 / 46080, jnp.cos(n / 2))
+    alpha = jnp.where(small, 0.5 - xz / 48 + xz**2 / 3840 - xz**3 / 645120, jnp.sin(n / 2) / n)
+    beta = jnp.where(
+        small,
+        1 / 24 - xz / 960 + xz**2 / 107520 - xz**3 / 23224320,
+        (jnp.sin(n / 2) / n - 0.5 * jnp.cos(n / 2)) / xs,
+    )
+    lam = jnp.concatenate([c, alpha * phi], axis=-1)
+    m = jnp.concatenate([-0.5 * alpha * d, alpha * phi0 - beta * d * phi], axis=-1)
+    return DualQuaternion(lam, m)
