@@ -19,7 +19,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from ._checks import check_finite, check_last_axis, check_positive, is_concrete
+from ._checks import check_finite, check_last_axis, is_concrete
 from ._dual_quaternion import DualQuaternion, dual_cross, exp_dual
 
 __all__ = ["solve_kinematics", "magnus_step"]

@@ -60,8 +60,9 @@ class Motion:
         t0 compare with this.
         """
         th0 = self.theta(t0).conjugate()
-        return Motion(self.omega, self.accel, lambda t: th0 @ self.theta(t),
-                      name=self.name + f"@{t0}")
+        return Motion(
+            self.omega, self.accel, lambda t: th0 @ self.theta(t), name=self.name + f"@{t0}"
+        )
 
 
 def _rates_from_theta(theta_fn):
@@ -159,8 +160,12 @@ def sculling(
 
 
 def coning_sculling(
-    half_angle=0.1, cone_frequency=2 * np.pi, accel_amplitude=1.0,
-    accel_frequency=None, phase=0.0, accel_axis=1,
+    half_angle=0.1,
+    cone_frequency=2 * np.pi,
+    accel_amplitude=1.0,
+    accel_frequency=None,
+    phase=0.0,
+    accel_axis=1,
 ) -> Motion:
     """Classical coning combined with an inertial linear oscillation along ``accel_axis``."""
     Om = jnp.asarray(cone_frequency, dtype=jnp.result_type(float))
@@ -176,8 +181,14 @@ def coning_sculling(
     return Motion(m.omega, m.accel, m.theta, "coning_sculling")
 
 
-def random_smooth(seed: int = 0, n_terms: int = 3, rate_scale=1.0, accel_scale=1.0,
-                  max_frequency=2 * np.pi, batch_shape=()) -> Motion:
+def random_smooth(
+    seed: int = 0,
+    n_terms: int = 3,
+    rate_scale=1.0,
+    accel_scale=1.0,
+    max_frequency=2 * np.pi,
+    batch_shape=(),
+) -> Motion:
     """A random smooth motion: rotation vector and W_I each a sum of ``n_terms`` sinusoids.
 
     Λ(t) = exp_rotation(Σ c_j (sin(ν_j t + ϕ_j) − sin ϕ_j)), W_I(t) = Σ d_j (sin(κ_j t + χ_j)

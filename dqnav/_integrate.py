@@ -1,0 +1,235 @@
+"""The strapdown update (2.8)–(2.9) as a chain of biquaternion products.
+
+Flow: increments p, b (..., n, 3) → windows of history + k rows per step → dual rotation vector
+Φ = (φ, φ°) by the transferred algorithm (2.3) → ϑ = exp_dual(Φ) = λ + s m (SPEC.md §3) →
+θ_{N+1} = θ_N ∘ ϑ_{N+1}. Written out, the last product is (2.8)–(2.9):
+Λ_{N+1} = Λ_N ∘ λ, W_{E,N+1} = vect(λ̄ ∘ W_{E,N} ∘ λ + 2 λ̄ ∘ m),
+W_{I,N+1} = vect(W_{I,N} + Λ_N ∘ 2 m ∘ λ̄ ∘ Λ̄_N).
+
+Everything before the chain is independent per step and runs vectorised over all steps; only
+the products are sequential. The product is associative, so ``method="associative"`` computes
+the same chain with ``lax.associative_scan`` (parallel in time).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._checks import check_finite, check_last_axis, is_concrete
+from ._dual_quaternion import DualQuaternion, exp_dual
+
+__all__ = ["Trajectory", "integrate", "step_windows", "step_rotation_vectors", "step_factors"]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """States θ_0 … θ_N of an integration.
+
+    Attributes:
+        theta: DualQuaternion of batch shape (..., N + 1).
+    """
+
+    theta: DualQuaternion
+
+    @property
+    def attitude(self) -> jax.Array:
+        """Λ_0 … Λ_N, (..., N + 1, 4)."""
+        return self.theta.real
+
+    @property
+    def velocity_E(self) -> jax.Array:
+        """W_E at each step boundary (1.4), (..., N + 1, 3)."""
+        return self.theta.velocity_E()
+
+    @property
+    def velocity_I(self) -> jax.Array:
+        """W_I at each step boundary (1.4), (..., N + 1, 3)."""
+        return self.theta.velocity_I()
+
+    @property
+    def final(self) -> DualQuaternion:
+        """θ_N, batch shape (...)."""
+        return self.theta[..., -1]
+
+    def __len__(self) -> int:
+        return self.theta.shape[-1]
+
+
+def _steps(algorithm, n: int) -> int:
+    k, history = algorithm.k, algorithm.history
+    if n < history + k:
+        raise ValueError(
+            f"too few increments: the algorithm needs history + k = {history} + {k} = "
+            f"{history + k} sub-intervals for one step, got n = {n}"
+        )
+    if (n - history) % k:
+        raise ValueError(
+            f"n - history = {n} - {history} = {n - history} increments is not a multiple of "
+            f"k = {k}: supply history + N*k rows (the first history rows are past data)"
+        )
+    return (n - history) // k
+
+
+def _check_increments(p, b):
+    p = check_last_axis(p, 3, "p (gyro increments)")
+    b = check_last_axis(b, 3, "b (accelerometer increments)")
+    if p.ndim < 2:
+        raise ValueError(f"p must have shape (..., n, 3), got {tuple(p.shape)}")
+    if p.shape != b.shape:
+        raise ValueError(
+            f"gyro and accelerometer increments must have the same shape, got p "
+            f"{tuple(p.shape)} and b {tuple(b.shape)}"
+        )
+    if p.dtype != b.dtype:
+        raise ValueError(f"p and b must have the same dtype, got {p.dtype} and {b.dtype}")
+    check_finite(p, "p (gyro increments)")
+    check_finite(b, "b (accelerometer increments)")
+    return p, b
+
+
+def step_windows(x, k: int, history: int):
+    """Windows (..., N, history + k, 3) of increments x (..., history + N k, 3)."""
+    n = x.shape[-2]
+    N = (n - history) // k
+    W = history + k
+    idx = np.arange(N)[:, None] * k + np.arange(W)[None, :]
+    return x[..., idx, :]
+
+
+def step_rotation_vectors(algorithm, p, b):
+    """Dual rotation vector (φ, φ°) of every step, each (..., N, 3)."""
+    p, b = _check_increments(p, b)
+    _steps(algorithm, p.shape[-2])
+    return algorithm.dual_rotation_vector(
+        step_windows(p, algorithm.k, algorithm.history),
+        step_windows(b, algorithm.k, algorithm.history),
+    )
+
+
+def step_factors(algorithm, p, b) -> DualQuaternion:
+    """ϑ = exp_dual(Φ) of every step, batch shape (..., N)."""
+    return exp_dual(*step_rotation_vectors(algorithm, p, b))
+
+
+def _chain_scan(
+    theta0: DualQuaternion, factors: DualQuaternion, renormalize: bool, checkpoint_every: int | None
+) -> DualQuaternion:
+    """θ_i = θ_{i-1} ∘ ϑ_i sequentially; factors have the step axis first."""
+
+    def body(theta, f):
+        new = theta @ f
+        if renormalize:
+            new = new.normalize()
+        return new, new
+
+    body = jax.checkpoint(body)
+    N = factors.shape[0]
+    if checkpoint_every is None or checkpoint_every >= N:
+        _, states = jax.lax.scan(body, theta0, factors)
+        return states
+
+    # Two-level (√N-style) checkpointing: only block boundaries are stored for the backward pass.
+    K = int(checkpoint_every)
+    blocks = -(-N // K)
+    pad = blocks * K - N
+    ident = DualQuaternion.identity(factors.shape[1:], factors.dtype)
+    padded = jax.tree_util.tree_map(
+        lambda f, e: jnp.concatenate([f, jnp.broadcast_to(e, (pad, *e.shape))], axis=0),
+        factors,
+        ident,
+    )
+    blocked = jax.tree_util.tree_map(lambda f: f.reshape(blocks, K, *f.shape[1:]), padded)
+
+    @jax.checkpoint
+    def block(theta, fs):
+        return jax.lax.scan(body, theta, fs)
+
+    _, states = jax.lax.scan(block, theta0, blocked)
+    states = jax.tree_util.tree_map(lambda s: s.reshape(blocks * K, *s.shape[2:])[:N], states)
+    return states
+
+
+def _chain_associative(
+    theta0: DualQuaternion, factors: DualQuaternion, renormalize: bool
+) -> DualQuaternion:
+    """All prefix products ϑ_1 ∘ … ∘ ϑ_i by a parallel associative scan (step axis first)."""
+    prefix = jax.lax.associative_scan(lambda a, b: a @ b, factors, axis=0)
+    states = jax.tree_util.tree_map(lambda x: x, theta0[None]) @ prefix
+    return states.normalize() if renormalize else states
+
+
+def integrate(
+    algorithm,
+    p,
+    b,
+    theta0: DualQuaternion | None = None,
+    *,
+    method: str = "scan",
+    renormalize: bool = True,
+    checkpoint_every: int | None = None,
+) -> Trajectory:
+    """Integrate gyro and accelerometer increments with a (transferred) coning algorithm.
+
+    Args:
+        algorithm: an object with static ``k``, ``history`` and
+            ``dual_rotation_vector(p_window, b_window) -> (phi, phi0)`` (e.g. ``dqnav.lebedev``).
+        p, b: gyro and accelerometer increments (..., n, 3), n = history + N k; the first
+            ``history`` rows are past data for the first step.
+        theta0: initial state (batch shape broadcastable to (...)); identity when None.
+        method: ``"scan"`` (sequential ``lax.scan``) or ``"associative"``
+            (``lax.associative_scan``, parallel in time; same result to rounding).
+        renormalize: project each state onto the unit biquaternions (default True).
+        checkpoint_every: for ``"scan"``, store states for the backward pass only every this
+            many steps (two-level checkpointing; bounded memory for very long runs).
+
+    Returns:
+        A :class:`Trajectory` with states of batch shape (..., N + 1).
+    """
+    p, b = _check_increments(p, b)
+    _steps(algorithm, p.shape[-2])
+    batch = p.shape[:-2]
+    if theta0 is None:
+        theta0 = DualQuaternion.identity(batch, p.dtype)
+    else:
+        if not isinstance(theta0, DualQuaternion):
+            raise TypeError(f"theta0 must be a DualQuaternion, got {type(theta0).__name__}")
+        try:
+            shape = jnp.broadcast_shapes(theta0.shape, batch)
+        except ValueError:
+            raise ValueError(
+                f"theta0 batch shape {theta0.shape} does not broadcast with the increments' "
+                f"batch shape {batch}"
+            ) from None
+        if shape != batch:
+            raise ValueError(
+                f"theta0 batch shape {theta0.shape} is larger than the increments' "
+                f"batch shape {batch}"
+            )
+        theta0 = jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(x, (*batch, 4)).astype(p.dtype), theta0
+        )
+        if is_concrete(theta0.real):
+            check_finite(theta0.real, "theta0.real")
+            check_finite(theta0.dual, "theta0.dual")
+
+    # Recomputed in the backward pass rather than stored: only p, b are kept.
+    factors = jax.checkpoint(lambda p_, b_: step_factors(algorithm, p_, b_))(p, b)
+    factors = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -2, 0), factors)  # (N, ..., 4)
+    if method == "scan":
+        states = _chain_scan(theta0, factors, renormalize, checkpoint_every)
+    elif method == "associative":
+        if checkpoint_every is not None:
+            raise ValueError("checkpoint_every applies to method='scan' only")
+        states = _chain_associative(theta0, factors, renormalize)
+    else:
+        raise ValueError(f"method must be 'scan' or 'associative', got {method!r}")
+    states = jax.tree_util.tree_map(
+        lambda s0, s: jnp.concatenate([s0[None], s], axis=0), theta0, states
+    )
+    states = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -2), states)
+    return Trajectory(states)
