@@ -7,6 +7,7 @@ rates change little over one sub-interval.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import jax
@@ -50,19 +51,28 @@ def increments(omega: Callable, accel: Callable, t0, h, n: int, *, nodes: int = 
         check_positive(h, "h (sub-interval length)")
     if is_concrete(t0):
         check_finite(t0, "t0")
+    for f, name in ((omega, "omega"), (accel, "accel")):
+        probe = jax.eval_shape(f, t0)
+        check_last_axis(jnp.zeros(probe.shape, probe.dtype), 3, f"{name}(t)")
+    p, b = _quadrature(omega, accel, t0, h, n, nodes)
+    if is_concrete(p):
+        check_finite(p, "omega increments")
+        check_finite(b, "accel increments")
+    return p, b
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 4, 5))
+def _quadrature(omega, accel, t0, h, n, nodes):
+    """Gauss–Legendre increments, jitted (cached per motion function, n and node count)."""
+    dtype = t0.dtype
     c, w = _gauss_legendre(nodes)
     c = jnp.asarray(c, dtype)
     w = jnp.asarray(w, dtype)
     t = t0 + (jnp.arange(n, dtype=dtype)[:, None] + c[None, :]) * h  # (n, nodes)
 
-    def integrate(f, name):
-        probe = jax.eval_shape(f, t0)
-        check_last_axis(jnp.zeros(probe.shape, probe.dtype), 3, f"{name}(t)")
+    def integrate(f):
         vals = jax.vmap(jax.vmap(f))(t)  # (n, nodes, ..., 3)
         out = h * jnp.tensordot(w, jnp.moveaxis(vals, 1, -1), axes=([0], [-1]))  # (n, ..., 3)
-        out = jnp.moveaxis(out, 0, -2)  # (..., n, 3)
-        if is_concrete(out):
-            check_finite(out, f"{name} increments")
-        return out
+        return jnp.moveaxis(out, 0, -2)  # (..., n, 3)
 
-    return integrate(omega, "omega"), integrate(accel, "accel")
+    return integrate(omega), integrate(accel)
