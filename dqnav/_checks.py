@@ -17,7 +17,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental import checkify
 
-__all__ = ["check_last_axis", "check_finite", "check_positive", "is_concrete", "checked"]
+__all__ = [
+    "check_last_axis",
+    "check_batch_shapes",
+    "check_finite",
+    "check_positive",
+    "float_dtype",
+    "is_concrete",
+    "checked",
+]
 
 # True while a function is being traced under ``checked``: only then are traced values checked
 # with ``checkify.check`` (a bare ``check`` under plain ``jit`` is an error in JAX).
@@ -37,6 +45,34 @@ def check_last_axis(x, size: int, name: str):
     if not jnp.issubdtype(x.dtype, jnp.floating):
         x = x.astype(jnp.result_type(float))
     return x
+
+
+def check_batch_shapes(**named) -> tuple[int, ...]:
+    """Broadcast the batch shapes given by name, refusing ones that do not broadcast.
+
+    ``check_batch_shapes(a=(3,), b=(2,))`` raises a ValueError naming ``a`` and ``b``.
+    """
+    try:
+        return tuple(np.broadcast_shapes(*(tuple(s) for s in named.values())))
+    except ValueError:
+        shapes = ", ".join(f"{k} {tuple(v)}" for k, v in named.items())
+        raise ValueError(f"batch shapes do not broadcast: {shapes}") from None
+
+
+def float_dtype(*xs):
+    """The floating dtype of the non-weak floating arrays among ``xs``, else the default float.
+
+    The widest wins. Python scalars (weakly typed) do not decide it, so ``t0=0.0`` follows the
+    default float and ``t0=jnp.float32(0.0)`` makes a float32 run.
+    """
+    strong = [
+        x.dtype
+        for x in xs
+        if hasattr(x, "dtype")
+        and jnp.issubdtype(x.dtype, jnp.floating)
+        and not getattr(x, "weak_type", False)
+    ]
+    return max(strong, key=lambda d: np.dtype(d).itemsize) if strong else jnp.result_type(float)
 
 
 def check_finite(x, name: str):

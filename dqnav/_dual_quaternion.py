@@ -15,8 +15,9 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from ._checks import check_last_axis
+from ._checks import check_batch_shapes, check_last_axis
 from ._quaternion import cross, exp_rotation, log_rotation, qconj, qmul
 
 __all__ = [
@@ -45,14 +46,16 @@ class DualQuaternion:
     dual: jax.Array
 
     def __post_init__(self):
-        # Skip checks for the placeholder leaves JAX uses while flattening/unflattening.
+        # Check arrays only: skip the placeholder leaves JAX uses while flattening/unflattening
+        # and the scalars or dtypes a ``tree_map`` over a DualQuaternion may produce.
         r, d = self.real, self.dual
-        if hasattr(r, "shape") and hasattr(d, "shape"):
+        if _is_array(r) and _is_array(d) and (r.ndim or d.ndim):
             if r.shape[-1:] != (4,) or d.shape[-1:] != (4,):
                 raise ValueError(
                     "DualQuaternion parts must have shape (..., 4); got real "
                     f"{tuple(r.shape)} and dual {tuple(d.shape)}"
                 )
+            check_batch_shapes(real=r.shape[:-1], dual=d.shape[:-1])
 
     # --- construction -------------------------------------------------------------------------
     @staticmethod
@@ -67,6 +70,7 @@ class DualQuaternion:
         """θ with Λ = attitude (..., 4) and apparent velocity W_I (..., 3): M = ½ W_I ∘ Λ."""
         attitude = check_last_axis(attitude, 4, "attitude")
         velocity_I = check_last_axis(velocity_I, 3, "velocity_I")
+        check_batch_shapes(attitude=attitude.shape[:-1], velocity_I=velocity_I.shape[:-1])
         attitude, w = jnp.broadcast_arrays(attitude, _pad_pure(velocity_I))
         return DualQuaternion(attitude, 0.5 * qmul(w, attitude))
 
@@ -75,6 +79,7 @@ class DualQuaternion:
         """θ with Λ = attitude and body-frame apparent velocity W_E: M = ½ Λ ∘ W_E."""
         attitude = check_last_axis(attitude, 4, "attitude")
         velocity_E = check_last_axis(velocity_E, 3, "velocity_E")
+        check_batch_shapes(attitude=attitude.shape[:-1], velocity_E=velocity_E.shape[:-1])
         attitude, w = jnp.broadcast_arrays(attitude, _pad_pure(velocity_E))
         return DualQuaternion(attitude, 0.5 * qmul(attitude, w))
 
@@ -151,6 +156,10 @@ class DualQuaternion:
         return f"DualQuaternion(shape={self.shape}, real={self.real!r}, dual={self.dual!r})"
 
 
+def _is_array(x) -> bool:
+    return isinstance(x, jax.Array | np.ndarray)
+
+
 def _pad_pure(v):
     return jnp.concatenate([jnp.zeros_like(v[..., :1]), v], axis=-1)
 
@@ -168,6 +177,7 @@ def exp_dual(phi, phi0) -> DualQuaternion:
     """
     phi = check_last_axis(phi, 3, "phi")
     phi0 = check_last_axis(phi0, 3, "phi0")
+    check_batch_shapes(phi=phi.shape[:-1], phi0=phi0.shape[:-1])
     phi, phi0 = jnp.broadcast_arrays(phi, phi0)
     lam, m = jax.jvp(exp_rotation, (phi,), (phi0,))
     return DualQuaternion(lam, m)

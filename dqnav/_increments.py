@@ -14,7 +14,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._checks import check_finite, check_last_axis, check_positive, is_concrete
+from ._checks import (
+    check_batch_shapes,
+    check_finite,
+    check_last_axis,
+    check_positive,
+    float_dtype,
+)
 
 __all__ = ["increments"]
 
@@ -42,22 +48,22 @@ def increments(omega: Callable, accel: Callable, t0, h, n: int, *, nodes: int = 
         raise ValueError(f"n (number of sub-intervals) must be a positive int, got {n!r}")
     if not isinstance(nodes, int) or nodes <= 0:
         raise ValueError(f"nodes must be a positive int, got {nodes!r}")
-    dtype = jnp.result_type(float)
+    dtype = float_dtype(t0, h)  # float32 t0/h make a float32 run; Python floats the default
     t0 = jnp.asarray(t0, dtype)
     h = jnp.asarray(h, dtype)
     if t0.ndim or h.ndim:
         raise ValueError("t0 and h must be scalars; vmap increments over several start times")
-    if is_concrete(h):
-        check_positive(h, "h (sub-interval length)")
-    if is_concrete(t0):
-        check_finite(t0, "t0")
+    check_positive(h, "h (sub-interval length)")
+    check_finite(t0, "t0")
+    batch = {}
     for f, name in ((omega, "omega"), (accel, "accel")):
         probe = jax.eval_shape(f, t0)
         check_last_axis(jnp.zeros(probe.shape, probe.dtype), 3, f"{name}(t)")
+        batch[f"{name}(t)"] = probe.shape[:-1]
+    check_batch_shapes(**batch)
     p, b = _quadrature(omega, accel, t0, h, n, nodes)
-    if is_concrete(p):
-        check_finite(p, "omega increments")
-        check_finite(b, "accel increments")
+    check_finite(p, "omega increments")
+    check_finite(b, "accel increments")
     return p, b
 
 
@@ -72,7 +78,11 @@ def _quadrature(omega, accel, t0, h, n, nodes):
 
     def integrate(f):
         vals = jax.vmap(jax.vmap(f))(t)  # (n, nodes, ..., 3)
-        out = h * jnp.tensordot(w, jnp.moveaxis(vals, 1, -1), axes=([0], [-1]))  # (n, ..., 3)
+        vdtype = vals.dtype if jnp.issubdtype(vals.dtype, jnp.floating) else dtype
+        vals = vals.astype(vdtype)
+        out = h.astype(vdtype) * jnp.tensordot(
+            w.astype(vdtype), jnp.moveaxis(vals, 1, -1), axes=([0], [-1])
+        )  # (n, ..., 3)
         return jnp.moveaxis(out, 0, -2)  # (..., n, 3)
 
     return integrate(omega), integrate(accel)

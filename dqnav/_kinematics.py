@@ -19,7 +19,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from ._checks import check_finite, check_last_axis, is_concrete
+from ._checks import check_batch_shapes, check_finite, check_last_axis, float_dtype, is_concrete
 from ._dual_quaternion import DualQuaternion, dual_cross, exp_dual
 
 __all__ = ["solve_kinematics", "magnus_step"]
@@ -79,33 +79,41 @@ def solve_kinematics(
         θ(t1) as a DualQuaternion, or ``(θ(t1), states)`` when ``trajectory`` is True.
         Differentiable with respect to t0, t1, theta0 and anything ω, a close over.
     """
-    if not isinstance(steps, int) or steps <= 0:
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
         raise ValueError(f"steps must be a positive int, got {steps!r}")
-    t0 = jnp.asarray(t0, dtype=jnp.result_type(float))
-    t1 = jnp.asarray(t1, dtype=t0.dtype)
+    tdtype = float_dtype(t0, t1)  # float32 times make a float32 run; Python floats the default
+    t0 = jnp.asarray(t0, dtype=tdtype)
+    t1 = jnp.asarray(t1, dtype=tdtype)
     if t0.ndim or t1.ndim:
         raise ValueError("t0 and t1 must be scalars; vmap solve_kinematics for several spans")
-    if is_concrete(t0) and is_concrete(t1):
-        check_finite(t0, "t0")
-        check_finite(t1, "t1")
-        if float(t1) == float(t0):
-            raise ValueError("t1 must differ from t0")
+    check_finite(t0, "t0")
+    check_finite(t1, "t1")
+    if is_concrete(t0) and is_concrete(t1) and float(t1) == float(t0):
+        raise ValueError("t1 must differ from t0")
     h = (t1 - t0) / steps
 
     w_probe = jax.eval_shape(omega, t0)
     a_probe = jax.eval_shape(accel, t0)
     check_last_axis(jnp.zeros(w_probe.shape, w_probe.dtype), 3, "omega(t)")
     check_last_axis(jnp.zeros(a_probe.shape, a_probe.dtype), 3, "accel(t)")
-    batch = jnp.broadcast_shapes(w_probe.shape[:-1], a_probe.shape[:-1])
+    named = {"omega(t)": w_probe.shape[:-1], "accel(t)": a_probe.shape[:-1]}
+    if theta0 is not None:
+        named["theta0"] = theta0.shape
+    batch = check_batch_shapes(**named)
     dtype = jnp.result_type(w_probe.dtype, a_probe.dtype)
+    if not jnp.issubdtype(dtype, jnp.floating):
+        dtype = tdtype
     if theta0 is None:
         theta0 = DualQuaternion.identity(batch, dtype)
     else:
-        batch = jnp.broadcast_shapes(batch, theta0.shape)
+        check_finite(theta0.real, "theta0.real")
+        check_finite(theta0.dual, "theta0.dual")
         theta0 = DualQuaternion(
             jnp.broadcast_to(theta0.real, (*batch, 4)).astype(dtype),
             jnp.broadcast_to(theta0.dual, (*batch, 4)).astype(dtype),
         )
+    h_rates = h.astype(dtype)
+    nodes = jnp.asarray(_NODES, tdtype)
 
     def rates(t):
         w = jnp.broadcast_to(omega(t), (*batch, 3)).astype(dtype)
@@ -113,15 +121,15 @@ def solve_kinematics(
         return w, a
 
     def step(theta, i):
-        ts = t0 + (i + jnp.asarray(_NODES, dtype)) * h
+        ts = t0 + (i + nodes) * h
         u1, u2, u3 = (rates(ts[j]) for j in range(3))
-        phi, phi0 = magnus_step(u1, u2, u3, h)
+        phi, phi0 = magnus_step(u1, u2, u3, h_rates)
         new = (theta @ exp_dual(phi, phi0)).normalize()
         return new, (new if trajectory else None)
 
-    final, states = jax.lax.scan(step, theta0, jnp.arange(steps, dtype=dtype))
-    if is_concrete(final.real):
-        check_finite(final.real, "solve_kinematics result (omega(t) or accel(t) not finite?)")
+    final, states = jax.lax.scan(step, theta0, jnp.arange(steps, dtype=tdtype))
+    check_finite(final.real, "solve_kinematics result (omega(t) or accel(t) not finite?)")
+    check_finite(final.dual, "solve_kinematics result (omega(t) or accel(t) not finite?)")
     if trajectory:
         states = jax.tree_util.tree_map(
             lambda x0, xs: jnp.concatenate([x0[None], xs], axis=0), theta0, states

@@ -15,7 +15,7 @@ import math
 
 import jax.numpy as jnp
 
-from ._checks import check_last_axis
+from ._checks import check_batch_shapes, check_last_axis
 
 __all__ = [
     "qmul",
@@ -49,6 +49,7 @@ def qmul(a, b):
     """Hamilton product ``a ∘ b`` of quaternions of shape (..., 4) (scalar first)."""
     a = check_last_axis(a, 4, "a")
     b = check_last_axis(b, 4, "b")
+    check_batch_shapes(a=a.shape[:-1], b=b.shape[:-1])
     a0, av = a[..., :1], a[..., 1:]
     b0, bv = b[..., :1], b[..., 1:]
     scalar = a0 * b0 - jnp.sum(av * bv, axis=-1, keepdims=True)
@@ -75,6 +76,7 @@ def qrotate(q, v):
     """
     q = check_last_axis(q, 4, "q")
     v = check_last_axis(v, 3, "v")
+    check_batch_shapes(q=q.shape[:-1], v=v.shape[:-1])
     w, u = q[..., :1], q[..., 1:]
     # Rodrigues form of q v q̄ for unit q: v + 2w (u × v) + 2 u × (u × v).
     t = 2.0 * cross(u, v)
@@ -101,7 +103,9 @@ def matrix_to_quat(R):
     """
     R = jnp.asarray(R)
     if R.shape[-2:] != (3, 3):
-        raise ValueError(f"R must have shape (..., 3, 3), got {R.shape}")
+        raise ValueError(f"R must have shape (..., 3, 3), got shape {tuple(R.shape)}")
+    if not jnp.issubdtype(R.dtype, jnp.floating):
+        R = R.astype(jnp.result_type(float))
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     tr = m00 + m11 + m22
     cands = jnp.stack(

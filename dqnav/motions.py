@@ -192,8 +192,9 @@ def random_smooth(
     """A random smooth motion: rotation vector and W_I each a sum of ``n_terms`` sinusoids.
 
     Λ(t) = exp_rotation(Σ c_j (sin(ν_j t + ϕ_j) − sin ϕ_j)), W_I(t) = Σ d_j (sin(κ_j t + χ_j)
-    − sin χ_j), so that θ(0) is the identity. Coefficients are drawn from ``numpy.random.default_rng(seed)``; a
-    non-empty ``batch_shape`` gives a batch of independent motions.
+    − sin χ_j), so that θ(0) is the identity. Coefficients are drawn from
+    ``numpy.random.default_rng(seed)``; a non-empty ``batch_shape`` gives a batch of
+    independent motions.
     """
     rng = np.random.default_rng(seed)
     shape = (*batch_shape, n_terms, 3)
