@@ -205,7 +205,10 @@ def exp_dual_closed_form(phi, phi0) -> DualQuaternion:
     xs = jnp.where(small, jnp.ones_like(x), x)
     n = jnp.sqrt(xs)
     xz = jnp.where(small, x, jnp.zeros_like(x))
-    c = jnp.where(small, 1 - xz / 8 + xz**2 / 384 - xz**3 / 46080, jnp.cos(n / 2))
+    # cos(φ/2) needs its φ⁸ term: without it the error is ~1e-15 just below |φ|² = 1e-2
+    c = jnp.where(
+        small, 1 - xz / 8 + xz**2 / 384 - xz**3 / 46080 + xz**4 / 10321920, jnp.cos(n / 2)
+    )
     alpha = jnp.where(small, 0.5 - xz / 48 + xz**2 / 3840 - xz**3 / 645120, jnp.sin(n / 2) / n)
     beta = jnp.where(
         small,
