@@ -43,7 +43,7 @@ def unit(q):
 def random_unit_dq(batch=(), scale=1.0):
     lam = unit(RNG.normal(size=(*batch, 4)))
     w = scale * RNG.normal(size=(*batch, 3))
-    return DualQuaternion.from_attitude_velocity(lam, w), lam, w
+    return from_av(lam, w), lam, w
 
 
 def dq_close(a, b, atol, rtol=0.0):
@@ -57,6 +57,13 @@ exp_dual = jax.jit(dqnav.exp_dual)
 exp_closed = jax.jit(dqnav.exp_dual_closed_form)
 log_dual = jax.jit(dqnav.log_dual)
 normalize = jax.jit(lambda t: t.normalize())
+conj = jax.jit(lambda t: t.conjugate())
+inverse = jax.jit(lambda t: t.inverse())
+norm2 = jax.jit(lambda t: t.norm_squared())
+vel_I = jax.jit(lambda t: t.velocity_I())
+vel_E = jax.jit(lambda t: t.velocity_E())
+from_av = jax.jit(DualQuaternion.from_attitude_velocity)
+from_av_E = jax.jit(DualQuaternion.from_attitude_velocity_E)
 
 finite = st.floats(-2, 2, allow_nan=False, allow_infinity=False)
 q4 = arrays(np.float64, (4,), elements=finite).filter(lambda q: np.linalg.norm(q) > 0.1)
@@ -74,19 +81,19 @@ def test_product_definition_and_associativity(r1, d1, r2, d2, r3, d3):
     np.testing.assert_allclose(ab.dual, np_qmul(r1, d2) + np_qmul(d1, r2), atol=1e-13)
     dq_close(matmul(ab, c), matmul(a, matmul(b, c)), atol=1e-12)
     # conjugate of a product reverses the order
-    dq_close(ab.conjugate(), matmul(b.conjugate(), a.conjugate()), atol=1e-13)
+    dq_close(conj(ab), matmul(conj(b), conj(a)), atol=1e-13)
     # inverse of a general (non-unit) biquaternion
     ident = DualQuaternion.identity()
-    dq_close(matmul(a, a.inverse()), ident, atol=1e-12)
-    dq_close(matmul(a.inverse(), a), ident, atol=1e-12)
+    dq_close(matmul(a, inverse(a)), ident, atol=1e-12)
+    dq_close(matmul(inverse(a), a), ident, atol=1e-12)
     # the dual norm θ∘θ̄ is multiplicative: (n1 + s e1)(n2 + s e2)
-    n1, e1 = a.norm_squared()
-    n2, e2 = b.norm_squared()
-    n12, e12 = ab.norm_squared()
+    n1, e1 = norm2(a)
+    n2, e2 = norm2(b)
+    n12, e12 = norm2(ab)
     np.testing.assert_allclose(n12, n1 * n2, rtol=1e-13)
     np.testing.assert_allclose(e12, n1 * e2 + e1 * n2, atol=1e-12 * (1 + abs(n1 * e2)))
     # θ∘θ̄ is the dual scalar (|Λ|², 2Λ·M)
-    tt = matmul(a, a.conjugate())
+    tt = matmul(a, conj(a))
     np.testing.assert_allclose(tt.real, [n1, 0, 0, 0], atol=1e-13)
     np.testing.assert_allclose(tt.dual, [e1, 0, 0, 0], atol=1e-12)
 
@@ -106,7 +113,7 @@ def test_product_near_identity_and_batched():
                 atol=1e-15,
             )
     # unit biquaternions: θ̄ is the inverse
-    dq_close(matmul(theta, theta.conjugate()), DualQuaternion.identity((4, 1)), atol=1e-15)
+    dq_close(matmul(theta, conj(theta)), DualQuaternion.identity((4, 1)), atol=1e-15)
 
 
 # --- velocity views (1.4) -----------------------------------------------------------------------
@@ -115,24 +122,24 @@ def test_product_near_identity_and_batched():
 def test_from_attitude_velocity_round_trip_and_frames():
     theta, lam, w = random_unit_dq((6,), scale=3.0)
     np.testing.assert_allclose(theta.attitude, lam, atol=0)
-    np.testing.assert_allclose(theta.velocity_I(), w, atol=1e-15)
-    wE = np.asarray(theta.velocity_E())
+    np.testing.assert_allclose(vel_I(theta), w, atol=1e-15)
+    wE = np.asarray(vel_E(theta))
     for n in range(6):
         # W_I = Λ ∘ W_E ∘ Λ̄
         np.testing.assert_allclose(rot(lam[n]) @ wE[n], w[n], atol=1e-14)
         # M = ½ W_I ∘ Λ = ½ Λ ∘ W_E
         np.testing.assert_allclose(theta.dual[n], 0.5 * np_qmul(np.r_[0.0, w[n]], lam[n]), atol=0)
         np.testing.assert_allclose(theta.dual[n], 0.5 * np_qmul(lam[n], np.r_[0.0, wE[n]]), 1e-14)
-    other = DualQuaternion.from_attitude_velocity_E(lam, wE)
+    other = from_av_E(lam, wE)
     dq_close(other, theta, atol=1e-15)
     # a unit biquaternion: |Λ| = 1, Λ·M = 0
-    n2, e2 = theta.norm_squared()
+    n2, e2 = norm2(theta)
     np.testing.assert_allclose(n2, 1, rtol=1e-15)
     np.testing.assert_allclose(e2, 0, atol=1e-14)
     # broadcasting one attitude against many velocities
-    many = DualQuaternion.from_attitude_velocity(lam[0], w)
+    many = from_av(lam[0], w)
     assert many.shape == (6,)
-    np.testing.assert_allclose(many.velocity_I(), w, atol=1e-15)
+    np.testing.assert_allclose(vel_I(many), w, atol=1e-15)
 
 
 def test_composition_adds_velocities_as_in_2_9():
@@ -140,9 +147,9 @@ def test_composition_adds_velocities_as_in_2_9():
     t12 = matmul(t1, t2)
     for n in range(5):
         # W_I,N+1 = W_I,N + Λ_N ΔW_I Λ̄_N, and W_E,N+1 = λ̄ W_E,N λ + ΔW_E
-        np.testing.assert_allclose(t12.velocity_I()[n], w1[n] + rot(l1[n]) @ w2[n], atol=1e-14)
-        wE1, wE2 = np.asarray(t1.velocity_E()[n]), np.asarray(t2.velocity_E()[n])
-        np.testing.assert_allclose(t12.velocity_E()[n], rot(l2[n]).T @ wE1 + wE2, atol=1e-14)
+        np.testing.assert_allclose(vel_I(t12)[n], w1[n] + rot(l1[n]) @ w2[n], atol=1e-14)
+        wE1, wE2 = np.asarray(vel_E(t1)[n]), np.asarray(vel_E(t2)[n])
+        np.testing.assert_allclose(vel_E(t12)[n], rot(l2[n]).T @ wE1 + wE2, atol=1e-14)
 
 
 def test_normalize():
@@ -154,14 +161,14 @@ def test_normalize():
     back = normalize(scaled)
     dq_close(back, theta, atol=2e-15)
     dq_close(normalize(back), back, atol=3e-16)  # idempotent (to rounding)
-    n2, e2 = back.norm_squared()
+    n2, e2 = norm2(back)
     np.testing.assert_allclose(n2, 1, rtol=1e-15)
     np.testing.assert_allclose(e2, 0, atol=1e-15)
     # removing a component of M along Λ keeps both velocity views
     drift = DualQuaternion(theta.real, theta.dual + 0.3 * theta.real)
     fixed = normalize(drift)
-    np.testing.assert_allclose(fixed.velocity_I(), w, atol=1e-15)
-    np.testing.assert_allclose(fixed.velocity_E(), theta.velocity_E(), atol=1e-15)
+    np.testing.assert_allclose(vel_I(fixed), w, atol=1e-15)
+    np.testing.assert_allclose(vel_E(fixed), vel_E(theta), atol=1e-15)
 
 
 def test_identity_indexing_and_pytree():
@@ -179,7 +186,7 @@ def test_identity_indexing_and_pytree():
     # tree_map to scalars or dtypes must not trip the shape check
     assert jax.tree.map(lambda x: jnp.abs(x).max(), theta).real.shape == ()
     assert jax.tree.map(lambda x: x.dtype, theta).real == jnp.float64
-    out = jax.vmap(lambda t: t @ t.conjugate())(theta)
+    out = jax.jit(jax.vmap(lambda t: t @ t.conjugate()))(theta)
     dq_close(out, DualQuaternion.identity((4,)), atol=1e-15)
 
 
@@ -207,8 +214,8 @@ def test_exp_dual_equals_closed_form_across_branches():
     jvp, closed = exp_dual(phi, phi0), exp_closed(phi, phi0)
     dq_close(jvp, closed, atol=4e-16)
     # the dual rotation vector of a unit screw: unit biquaternion
-    n2, e2 = jvp.norm_squared()
-    np.testing.assert_allclose(n2, 1, rtol=4e-16)
+    n2, e2 = norm2(jvp)
+    np.testing.assert_allclose(n2, 1, rtol=1e-15)  # a sum of four rounded squares
     np.testing.assert_allclose(e2, 0, atol=1e-15)
 
 
@@ -298,7 +305,7 @@ def test_exp_dual_of_log_dual_is_identity_map():
     np.testing.assert_allclose(sign * np.asarray(again.real), theta.real, atol=1e-14)
     np.testing.assert_allclose(sign * np.asarray(again.dual), theta.dual, atol=1e-13)
     # the screw's W is preserved: the dual log is the velocity-carrying part
-    np.testing.assert_allclose(again.velocity_I(), theta.velocity_I(), atol=1e-13)
+    np.testing.assert_allclose(vel_I(again), vel_I(theta), atol=1e-13)
 
 
 # --- gradients at zero rotation -----------------------------------------------------------------
@@ -340,6 +347,7 @@ def test_exp_log_dual_gradients_match_finite_differences():
         return jnp.sum(back[1] * jnp.array([1.0, 2.0, 3.0])) + jnp.sum(th.dual**2)
 
     g = np.asarray(jax.jit(jax.grad(loss))(phi))
+    loss = jax.jit(loss)
     e = 1e-6
     fd = [(loss(phi + e * v) - loss(phi - e * v)) / (2 * e) for v in np.eye(3)]
     np.testing.assert_allclose(g, fd, atol=1e-8)
@@ -351,13 +359,18 @@ def test_exp_log_dual_gradients_match_finite_differences():
 def test_float32_dual():
     phi = (0.7 * RNG.normal(size=(5, 3))).astype(np.float32)
     phi0 = RNG.normal(size=(5, 3)).astype(np.float32)
-    th = dqnav.exp_dual(phi, phi0)
-    assert th.dtype == jnp.float32 and th.dual.dtype == jnp.float32
-    assert dqnav.exp_dual_closed_form(phi, phi0).dtype == jnp.float32
-    back, back0 = dqnav.log_dual(th)
-    assert back.dtype == back0.dtype == jnp.float32
+
+    @jax.jit
+    def run(phi, phi0):
+        th = dqnav.exp_dual(phi, phi0)
+        outs = (th, dqnav.exp_dual_closed_form(phi, phi0), th @ th, th.normalize())
+        outs += (th.conjugate(), th.inverse())
+        return outs, dqnav.log_dual(th), (th.velocity_I(), th.velocity_E())
+
+    dqs, (back, back0), vels = run(phi, phi0)
+    for out in dqs:
+        assert out.real.dtype == out.dual.dtype == jnp.float32
+    assert back.dtype == back0.dtype == vels[0].dtype == vels[1].dtype == jnp.float32
     np.testing.assert_allclose(back, phi, atol=2e-6)
     np.testing.assert_allclose(back0, phi0, atol=1e-5)
-    for out in (th @ th, th.normalize(), th.conjugate(), th.inverse()):
-        assert out.real.dtype == out.dual.dtype == jnp.float32
-    assert th.velocity_I().dtype == th.velocity_E().dtype == jnp.float32
+    dq_close(dqs[0], dqs[1], atol=3e-7)
