@@ -1,6 +1,7 @@
 """dqnav: strapdown inertial navigation algorithms in the language of dual quaternions."""
 
 from . import motions as motions
+from . import taylor as taylor
 from ._checks import checked as checked
 from ._coning import Bilinear as Bilinear
 from ._coning import bilinear as bilinear
