@@ -1,0 +1,267 @@
+"""Coning algorithms (2.2)/(2.4) and the transference (2.3)/(2.6)."""
+
+import itertools
+from fractions import Fraction
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dqnav
+from dqnav._coning import index_vector
+
+
+def _cross(a, b):
+    return np.cross(a, b)
+
+
+def _p(v, p, history):
+    """p_{n+v} from window rows (seed convention), written out independently."""
+    if v > 0:
+        return p[..., history : history + v, :].sum(-2)
+    if v < 0:
+        return p[..., history + v : history, :].sum(-2)
+    return np.zeros(p.shape[:-2] + (3,))
+
+
+# --- mu and xi --------------------------------------------------------------------------------
+
+
+def test_mu_matches_nonnegative_closed_form():
+    for I, i, J, j in itertools.product(range(5), repeat=4):
+        expected = (I - i) * (J**2 - j**2) - (I**2 - i**2) * (J - j)
+        assert dqnav.mu(1, I, i, J, j) == expected
+
+
+def test_worked_values_of_spec():
+    # k=2, (1,0,2,1): xi = 2/3, 2 mu2 - 3 k mu1 = 0
+    assert dqnav.lebedev_xi(2, 1, 0, 2, 1) == Fraction(2, 3)
+    assert 2 * dqnav.mu(2, 1, 0, 2, 1) - 3 * 2 * dqnav.mu(1, 1, 0, 2, 1) == 0
+    # k=1, (1,0,0,-1): xi = 1/12 and the error coefficient k^3/(72 mu1)(2mu2 - 3k mu1) = -1/24
+    assert dqnav.lebedev_xi(1, 1, 0, 0, -1) == Fraction(1, 12)
+    m1, m2 = dqnav.mu(1, 1, 0, 0, -1), dqnav.mu(2, 1, 0, 0, -1)
+    assert Fraction(1, 72 * m1) * (2 * m2 - 3 * m1) == Fraction(-1, 24)
+    # k=3, (1,0,3,2): xi = 9/8 and 2 mu2 - 3 k mu1 = 0
+    assert dqnav.lebedev_xi(3, 1, 0, 3, 2) == Fraction(9, 8)
+    assert 2 * dqnav.mu(2, 1, 0, 3, 2) - 9 * dqnav.mu(1, 1, 0, 3, 2) == 0
+
+
+def test_mu_uses_absolute_products_for_negative_indices():
+    # |iJ|(i - J) + |Ij|(I - j) - |IJ|(I - J) - |ij|(i - j) for (I,i,J,j) = (1,0,0,-1)
+    assert dqnav.mu(1, 1, 0, 0, -1) == 2
+    assert dqnav.mu(2, 1, 0, 0, -1) == 0  # |Ij|(I^2 - j^2) = 1*(1 - 1)
+    # (2,-1,1,-2): |-1*1|(-1-1) + |2*-2|(2+2) - |2*1|(2-1) - |-1*-2|(-1+2) = -2 + 16 - 2 - 2
+    assert dqnav.mu(1, 2, -1, 1, -2) == 10
+    # sigma = 2: 1*(1-1) + 4*(4-4) - 2*(4-1) - 2*(1-4) = 0
+    assert dqnav.mu(2, 2, -1, 1, -2) == 0
+
+
+# --- the algorithms ---------------------------------------------------------------------------
+
+
+def test_k2_structure_is_two_thirds_cross(rng):
+    p = rng.normal(size=(5, 2, 3)) * 0.1
+    alg = dqnav.lebedev(2, 1, 0, 2, 1)
+    expected = p[:, 0] + p[:, 1] + 2 / 3 * _cross(p[:, 0], p[:, 1])
+    np.testing.assert_allclose(alg.rotation_vector(p), expected, rtol=0, atol=1e-16)
+
+
+def test_k1_structure_is_one_twelfth_previous_cross(rng):
+    p = rng.normal(size=(5, 2, 3)) * 0.1  # rows: previous, current
+    alg = dqnav.lebedev(1, 1, 0, 0, -1)
+    assert alg.history == 1 and alg.k == 1
+    expected = p[:, 1] + _cross(p[:, 0], p[:, 1]) / 12
+    np.testing.assert_allclose(alg.rotation_vector(p), expected, rtol=0, atol=1e-16)
+
+
+@pytest.mark.parametrize(
+    "k,I,i,J,j", [(1, 1, 0, 0, -1), (2, 1, 0, 2, 1), (3, 1, 0, 3, 2), (3, 2, -1, 3, 1),
+                  (4, 2, 0, 4, -2), (2, 2, -1, 1, -2)]
+)
+def test_lebedev_is_formula_2_4(rng, k, I, i, J, j):
+    alg = dqnav.lebedev(k, I, i, J, j)
+    h = alg.history
+    p = rng.normal(size=(4, h + k, 3)) * 0.2
+    xi = float(dqnav.lebedev_xi(k, I, i, J, j))
+    pIi = _p(I, p, h) - _p(i, p, h)
+    pJj = _p(J, p, h) - _p(j, p, h)
+    expected = _p(k, p, h) + xi * _cross(pIi, pJj)
+    np.testing.assert_allclose(alg.rotation_vector(p), expected, rtol=1e-14, atol=1e-16)
+
+
+def test_index_vector_convention():
+    np.testing.assert_array_equal(index_vector(2, 3, 2), [0, 0, 1, 1, 0])
+    np.testing.assert_array_equal(index_vector(-1, 3, 2), [0, 1, 0, 0, 0])
+    np.testing.assert_array_equal(index_vector(-2, 3, 2), [1, 1, 0, 0, 0])
+    np.testing.assert_array_equal(index_vector(0, 3, 2), [0, 0, 0, 0, 0])
+
+
+def test_bilinear_general_matrix(rng):
+    W, k = 4, 3
+    C = np.triu(rng.normal(size=(W, W)), 1)
+    p = rng.normal(size=(W, 3))
+    alg = dqnav.bilinear(k, C, history=1)
+    expected = p[1:].sum(0) + sum(
+        C[a, b_] * _cross(p[a], p[b_]) for a in range(W) for b_ in range(a + 1, W)
+    )
+    np.testing.assert_allclose(alg.rotation_vector(p), expected, rtol=1e-14, atol=1e-15)
+
+
+def test_uncompensated_is_plain_sum(rng):
+    p = rng.normal(size=(3, 3))
+    np.testing.assert_allclose(dqnav.uncompensated(3).rotation_vector(p), p.sum(0), atol=1e-16)
+
+
+def test_algorithm_is_pytree_with_static_structure():
+    alg = dqnav.lebedev(2, 1, 0, 2, 1)
+    leaves, treedef = jax.tree_util.tree_flatten(alg)
+    assert len(leaves) == 1 and leaves[0].shape == (2, 2)
+    again = jax.tree_util.tree_unflatten(treedef, leaves)
+    assert again.k == 2 and again.history == 0
+
+
+def test_float32_is_preserved(rng):
+    p = jnp.asarray(rng.normal(size=(2, 3)), jnp.float32)
+    b = jnp.asarray(rng.normal(size=(2, 3)), jnp.float32)
+    alg = dqnav.lebedev(2, 1, 0, 2, 1)
+    assert alg.rotation_vector(p).dtype == jnp.float32
+    phi, phi0 = alg.dual_rotation_vector(p, b)
+    assert phi.dtype == jnp.float32 and phi0.dtype == jnp.float32
+
+
+def test_gradients_wrt_coefficients_and_at_zero_increments(rng):
+    p = rng.normal(size=(2, 3))
+    alg = dqnav.lebedev(2, 1, 0, 2, 1)
+
+    def loss(C):
+        return jnp.sum(dqnav.bilinear(2, C).rotation_vector(p) ** 2)
+
+    g = jax.grad(loss)(alg.C)
+    # d/dC01 of |p1 + p2 + C01 p1×p2|^2 = 2 (p1 + p2 + C01 p1×p2)·(p1×p2)
+    c = _cross(p[0], p[1])
+    expected = 2 * np.dot(p[0] + p[1] + 2 / 3 * c, c)
+    np.testing.assert_allclose(g[0, 1], expected, rtol=1e-13)
+    gz = jax.grad(lambda x: jnp.sum(alg.rotation_vector(x)))(jnp.zeros((2, 3)))
+    np.testing.assert_array_equal(gz, np.ones((2, 3)))
+
+
+# --- transference (2.3) -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("k,I,i,J,j", [(2, 1, 0, 2, 1), (1, 1, 0, 0, -1), (3, 2, -1, 3, 1)])
+def test_transferred_lebedev_is_formula_2_6(rng, k, I, i, J, j):
+    alg = dqnav.lebedev(k, I, i, J, j)
+    h = alg.history
+    p = rng.normal(size=(3, h + k, 3)) * 0.2
+    b = rng.normal(size=(3, h + k, 3))
+    xi = float(dqnav.lebedev_xi(k, I, i, J, j))
+    pIi, pJj = _p(I, p, h) - _p(i, p, h), _p(J, p, h) - _p(j, p, h)
+    bIi, bJj = _p(I, b, h) - _p(i, b, h), _p(J, b, h) - _p(j, b, h)
+    phi, phi0 = alg.dual_rotation_vector(p, b)
+    np.testing.assert_allclose(phi, _p(k, p, h) + xi * _cross(pIi, pJj), rtol=1e-14, atol=1e-16)
+    np.testing.assert_allclose(
+        phi0, _p(k, b, h) + xi * (_cross(bIi, pJj) + _cross(pIi, bJj)), rtol=1e-14, atol=1e-15
+    )
+
+
+class Dual:
+    """Truncated dual numbers x + s y (s² = 0) on numpy arrays, for an independent check."""
+
+    def __init__(self, x, y):
+        self.x, self.y = np.asarray(x, float), np.asarray(y, float)
+
+    def __add__(self, o):
+        o = o if isinstance(o, Dual) else Dual(o, np.zeros_like(o))
+        return Dual(self.x + o.x, self.y + o.y)
+
+    __radd__ = __add__
+
+    def __mul__(self, o):
+        o = o if isinstance(o, Dual) else Dual(o, np.zeros_like(np.asarray(o, float)))
+        return Dual(self.x * o.x, self.x * o.y + self.y * o.x)
+
+    __rmul__ = __mul__
+
+    def __getitem__(self, i):
+        return Dual(self.x[i], self.y[i])
+
+    def sum(self):
+        return Dual(self.x.sum(0), self.y.sum(0))
+
+    def cross(self, o):
+        return Dual(np.cross(self.x, o.x), np.cross(self.x, o.y) + np.cross(self.y, o.x))
+
+    def dot(self, o):
+        return Dual(np.dot(self.x, o.x), np.dot(self.x, o.y) + np.dot(self.y, o.x))
+
+    def sin(self):
+        return Dual(np.sin(self.x), np.cos(self.x) * self.y)
+
+
+def test_transfer_of_a_user_nonlinear_function_equals_dual_number_evaluation(rng):
+    """F(p + s b) evaluated in dual arithmetic equals transfer(F)(p, b) for a non-bilinear F."""
+
+    def F_jax(p):
+        c = dqnav.cross(p[0], p[2])
+        return p.sum(0) + 0.3 * c + jnp.sin(jnp.dot(p[1], p[1])) * dqnav.cross(p[1], c)
+
+    def F_dual(q):
+        c = q[0].cross(q[2])
+        return q.sum() + 0.3 * c + q[1].dot(q[1]).sin() * q[1].cross(c)
+
+    p = rng.normal(size=(3, 3)) * 0.3
+    b = rng.normal(size=(3, 3))
+    phi, phi0 = dqnav.transfer(F_jax)(p, b)
+    want = F_dual(Dual(p, b))
+    np.testing.assert_allclose(phi, want.x, rtol=1e-14, atol=1e-16)
+    np.testing.assert_allclose(phi0, want.y, rtol=1e-14, atol=1e-16)
+
+
+def test_transfer_broadcasts_and_refuses_mismatched_shapes(rng):
+    G = dqnav.transfer(dqnav.lebedev(2, 1, 0, 2, 1).rotation_vector)
+    p = rng.normal(size=(4, 2, 3))
+    phi, phi0 = G(p, rng.normal(size=(2, 3)))
+    assert phi.shape == phi0.shape == (4, 3)
+    with pytest.raises(ValueError, match="matching shapes"):
+        G(p, rng.normal(size=(3, 3, 3)))
+
+
+# --- bad input --------------------------------------------------------------------------------
+
+
+def test_degenerate_structures_are_refused():
+    with pytest.raises(ValueError, match="mu_1 = 0"):
+        dqnav.lebedev(2, 1, 0, 1, 0)
+    with pytest.raises(ValueError, match="mu_1 = 0"):
+        dqnav.lebedev_xi(2, 2, 0, 2, 0)
+    with pytest.raises(ValueError, match="I = i or J = j"):
+        dqnav.lebedev(2, 1, 1, 2, 0)
+    with pytest.raises(ValueError, match="outside"):
+        dqnav.lebedev(2, 3, 0, 2, 1)
+    with pytest.raises(ValueError, match="outside"):
+        dqnav.lebedev(2, 1, -1, 2, 1, history=0)
+    with pytest.raises(ValueError, match="positive int"):
+        dqnav.lebedev(0, 1, 0, 2, 1)
+
+
+def test_bad_coefficient_matrices_are_refused():
+    with pytest.raises(ValueError, match=r"shape \(W, W\)"):
+        dqnav.bilinear(2, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="strictly upper triangular"):
+        dqnav.bilinear(2, np.array([[0.0, 1.0], [1.0, 0.0]]))
+    with pytest.raises(ValueError, match="NaN"):
+        dqnav.bilinear(2, np.array([[0.0, np.nan], [0.0, 0.0]]))
+
+
+def test_wrong_window_shape_is_refused(rng):
+    alg = dqnav.lebedev(1, 1, 0, 0, -1)
+    with pytest.raises(ValueError, match=r"\(\.\.\., 2, 3\)"):
+        alg.rotation_vector(rng.normal(size=(3, 3)))
+    with pytest.raises(ValueError, match=r"\(\.\.\., 3\)"):
+        alg.rotation_vector(rng.normal(size=(2, 4)))
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(1982)
