@@ -2,6 +2,7 @@
 
 from . import motions as motions
 from . import taylor as taylor
+from . import tune as tune
 from ._checks import checked as checked
 from ._coning import Bilinear as Bilinear
 from ._coning import bilinear as bilinear
