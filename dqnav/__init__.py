@@ -30,6 +30,8 @@ from ._quaternion import qconj as qconj
 from ._quaternion import qmul as qmul
 from ._quaternion import qrotate as qrotate
 from ._quaternion import quat_to_matrix as quat_to_matrix
+from ._sharding import batch_mesh as batch_mesh
+from ._sharding import integrate_sharded as integrate_sharded
 from ._transference import transfer as transfer
 
 __version__ = "0.1.0"

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _fused
 from ._checks import check_finite, check_last_axis, is_concrete
 from ._dual_quaternion import DualQuaternion, exp_dual
 
@@ -172,6 +173,9 @@ def integrate(
     method: str = "scan",
     renormalize: bool = True,
     checkpoint_every: int | None = None,
+    fused: bool = True,
+    unroll: int | None = None,
+    chunk: int | None = None,
 ) -> Trajectory:
     """Integrate gyro and accelerometer increments with a (transferred) coning algorithm.
 
@@ -181,11 +185,19 @@ def integrate(
         p, b: gyro and accelerometer increments (..., n, 3), n = history + N k; the first
             ``history`` rows are past data for the first step.
         theta0: initial state (batch shape broadcastable to (...)); identity when None.
-        method: ``"scan"`` (sequential ``lax.scan``) or ``"associative"``
-            (``lax.associative_scan``, parallel in time; same result to rounding).
+        method: ``"scan"`` (sequential ``lax.scan``), ``"associative"``
+            (``lax.associative_scan``, parallel in time) or ``"chunked"`` (a two-level
+            parallel prefix: all chunks of ``chunk`` steps scanned at once, then a short scan
+            across chunks; the fastest for one long trajectory). Same result to rounding.
         renormalize: project each state onto the unit biquaternions (default True).
         checkpoint_every: for ``"scan"``, store states for the backward pass only every this
             many steps (two-level checkpointing; bounded memory for very long runs).
+        fused: compute on the eight biquaternion components as separate arrays with the step
+            axis first (default; fast). ``False`` runs the reference path built from
+            :class:`DualQuaternion` products; both give the same result to rounding.
+        unroll: steps per loop iteration of the sequential scans (fused path only; default
+            8 when there is no batch, else 1).
+        chunk: steps per chunk for ``method="chunked"`` (default about √(16 N)).
 
     Returns:
         A :class:`Trajectory` with states of batch shape (..., N + 1).
@@ -217,19 +229,60 @@ def integrate(
             check_finite(theta0.real, "theta0.real")
             check_finite(theta0.dual, "theta0.dual")
 
+    if method not in ("scan", "associative", "chunked"):
+        raise ValueError(f"method must be 'scan', 'associative' or 'chunked', got {method!r}")
+    if checkpoint_every is not None and method != "scan":
+        raise ValueError("checkpoint_every applies to method='scan' only")
+    if checkpoint_every is not None and (
+        not isinstance(checkpoint_every, (int, np.integer)) or checkpoint_every < 1
+    ):
+        raise ValueError(f"checkpoint_every must be a positive int, got {checkpoint_every!r}")
+    if unroll is not None and (not isinstance(unroll, (int, np.integer)) or unroll < 1):
+        raise ValueError(f"unroll must be a positive int, got {unroll!r}")
+    if chunk is not None and (not isinstance(chunk, (int, np.integer)) or chunk < 1):
+        raise ValueError(f"chunk must be a positive int, got {chunk!r}")
+    if fused:
+        return _integrate_fused(
+            algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk
+        )
+    if method == "chunked":
+        raise ValueError("method='chunked' is implemented on the fused path only (fused=True)")
+
     # Recomputed in the backward pass rather than stored: only p, b are kept.
     factors = jax.checkpoint(lambda p_, b_: step_factors(algorithm, p_, b_))(p, b)
     factors = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -2, 0), factors)  # (N, ..., 4)
     if method == "scan":
         states = _chain_scan(theta0, factors, renormalize, checkpoint_every)
-    elif method == "associative":
-        if checkpoint_every is not None:
-            raise ValueError("checkpoint_every applies to method='scan' only")
-        states = _chain_associative(theta0, factors, renormalize)
     else:
-        raise ValueError(f"method must be 'scan' or 'associative', got {method!r}")
+        states = _chain_associative(theta0, factors, renormalize)
     states = jax.tree_util.tree_map(
         lambda s0, s: jnp.concatenate([s0[None], s], axis=0), theta0, states
     )
     states = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -2), states)
     return Trajectory(states)
+
+
+def _integrate_fused(algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk):
+    """The same chain on eight component arrays (N, ...): see :mod:`dqnav._fused`."""
+
+    def factors_of(p_, b_):
+        return _fused.exp_dual(*_fused.rotation_vectors(algorithm, p_, b_))
+
+    # Recomputed in the backward pass rather than stored: only p, b are kept.
+    factors = jax.checkpoint(factors_of)(p, b)  # 8 arrays (N, ...)
+    N = factors[0].shape[0]
+    t0 = tuple(theta0.real[..., i] for i in range(4)) + tuple(theta0.dual[..., i] for i in range(4))
+    if unroll is None:
+        unroll = 8 if p.ndim == 2 else 1
+    if method == "scan":
+        states = _fused.chain_scan(t0, factors, renormalize, checkpoint_every, unroll)
+    elif method == "associative":
+        states = _fused.chain_associative(t0, factors, renormalize)
+    else:
+        if chunk is None:
+            chunk = max(1, int(round((16 * N) ** 0.5)))
+        states = _fused.chain_chunked(t0, factors, renormalize, chunk, unroll)
+    full = [jnp.concatenate([s0[None], s], axis=0) for s0, s in zip(t0, states, strict=True)]
+    real = jnp.moveaxis(jnp.stack(full[:4], axis=-1), 0, -2)
+    dual = jnp.moveaxis(jnp.stack(full[4:], axis=-1), 0, -2)
+    return Trajectory(DualQuaternion(real, dual))

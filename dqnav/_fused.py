@@ -1,0 +1,223 @@
+"""Structure-of-arrays kernels behind :func:`dqnav.integrate` (the default, ``fused=True``).
+
+The reference path keeps quaternions as (..., 4) arrays and builds every product from small
+slices and concatenations. Here each of the eight components of a biquaternion is its own
+array of shape (N, ...batch): the step axis leads, the batch axes stay contiguous, and every
+operation is a plain elementwise expression that XLA fuses into a few loops vectorised over the
+batch. The mathematics is unchanged (SPEC.md §2–§3):
+
+- Φ = (φ, φ°) of the bilinear family, φ = Σ_current p + Σ_{a<b} (C_ab − C_ba) p_a × p_b, and its
+  transference φ° = Σ_current b + Σ_{a<b} (C_ab − C_ba) (b_a × p_b + p_a × b_b) — the exact
+  forward-mode derivative (2.6) of φ along b (the generic path computes it with ``jax.jvp``);
+  any other algorithm object goes through its own ``dual_rotation_vector``;
+- ϑ = λ + s m with λ₀ = cos(φ/2), λ_j = α φ_j, m₀ = −½ α d, m_j = α φ°_j − β d φ_j (SPEC.md §3),
+  using the same series in |φ|² as :func:`dqnav.exp_rotation` below 1 rad²;
+- θ_{i} = θ_{i−1} ∘ ϑ_i written out on components, then renormalised.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ._coning import Bilinear
+from ._quaternion import _COS_HALF, _EXP_SERIES_BELOW, _SINC_HALF, _series
+
+__all__ = [
+    "rotation_vectors",
+    "exp_dual",
+    "dqmul",
+    "normalize",
+    "chain_scan",
+    "chain_associative",
+    "chain_chunked",
+]
+
+# β(x) = (sin(√x/2)/√x − ½ cos(√x/2)) / x = −2 d/dx [sin(√x/2)/√x]: the derivative series.
+_BETA = tuple(-2.0 * (i + 1) * _SINC_HALF[i + 1] for i in range(len(_SINC_HALF) - 1))
+
+
+def _cross(a, b):
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
+
+
+def _rows(x, k: int, W: int, N: int):
+    """Window rows of x (n, ..., 3): rows[a][j] = x[a + i k, ..., j] for i < N, shape (N, ...)."""
+    return [[x[a : a + (N - 1) * k + 1 : k, ..., j] for j in range(3)] for a in range(W)]
+
+
+def rotation_vectors(algorithm, p, b):
+    """(φ, φ°) of every step as two 3-tuples of arrays (N, ...) from p, b (..., n, 3)."""
+    k, history = algorithm.k, algorithm.history
+    W = history + k
+    N = (p.shape[-2] - history) // k
+    if type(algorithm) is Bilinear:
+        pt = jnp.moveaxis(p, -2, 0)
+        bt = jnp.moveaxis(b, -2, 0)
+        P, B = _rows(pt, k, W, N), _rows(bt, k, W, N)
+        C = jnp.asarray(algorithm.C).astype(p.dtype)
+        D = C - C.T
+        phi = [sum(P[a][j] for a in range(history, W)) for j in range(3)]
+        phi0 = [sum(B[a][j] for a in range(history, W)) for j in range(3)]
+        for a in range(W):
+            for c in range(a + 1, W):
+                dac = D[a, c]
+                pp = _cross(P[a], P[c])
+                bp = _cross(B[a], P[c])
+                pb = _cross(P[a], B[c])
+                for j in range(3):
+                    phi[j] = phi[j] + dac * pp[j]
+                    phi0[j] = phi0[j] + dac * (bp[j] + pb[j])
+        return tuple(phi), tuple(phi0)
+    from ._integrate import step_windows  # local: _integrate imports this module
+
+    phi, phi0 = algorithm.dual_rotation_vector(
+        step_windows(p, k, history), step_windows(b, k, history)
+    )
+    phi = jnp.moveaxis(phi, -2, 0)
+    phi0 = jnp.moveaxis(phi0, -2, 0)
+    return tuple(phi[..., j] for j in range(3)), tuple(phi0[..., j] for j in range(3))
+
+
+def exp_dual(phi, phi0):
+    """ϑ = exp_dual(Φ) as 8 component arrays (λ₀…λ₃, m₀…m₃), SPEC.md §3."""
+    x = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    d = phi[0] * phi0[0] + phi[1] * phi0[1] + phi[2] * phi0[2]
+    small = x < _EXP_SERIES_BELOW
+    xs = jnp.where(small, x, jnp.zeros_like(x))
+    xf = jnp.where(small, jnp.ones_like(x), x)
+    n = jnp.sqrt(xf)
+    ch = jnp.cos(0.5 * n)
+    sf = jnp.sin(0.5 * n) / n
+    c = jnp.where(small, _series(xs, _COS_HALF), ch)
+    alpha = jnp.where(small, _series(xs, _SINC_HALF), sf)
+    beta = jnp.where(small, _series(xs, _BETA), (sf - 0.5 * ch) / xf)
+    bd = beta * d
+    return (
+        c,
+        alpha * phi[0],
+        alpha * phi[1],
+        alpha * phi[2],
+        -0.5 * alpha * d,
+        alpha * phi0[0] - bd * phi[0],
+        alpha * phi0[1] - bd * phi[1],
+        alpha * phi0[2] - bd * phi[2],
+    )
+
+
+def _qmul(a, b):
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    return (
+        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+    )
+
+
+def dqmul(x, y):
+    """Biquaternion product on 8-tuples: (Λ + sM)(Λ' + sM') = ΛΛ' + s(ΛM' + MΛ')."""
+    r = _qmul(x[:4], y[:4])
+    d1 = _qmul(x[:4], y[4:])
+    d2 = _qmul(x[4:], y[:4])
+    return (*r, *(u + v for u, v in zip(d1, d2, strict=True)))
+
+
+def normalize(x):
+    """|Λ| = 1 and Λ·M = 0 on an 8-tuple (as :meth:`DualQuaternion.normalize`)."""
+    r, d = x[:4], x[4:]
+    inv = 1.0 / jnp.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3])
+    r = tuple(u * inv for u in r)
+    d = tuple(u * inv for u in d)
+    t = r[0] * d[0] + r[1] * d[1] + r[2] * d[2] + r[3] * d[3]
+    return (*r, *(u - t * v for u, v in zip(d, r, strict=True)))
+
+
+def chain_scan(theta0, factors, renormalize: bool, checkpoint_every, unroll: int = 1):
+    """θ_i = θ_{i−1} ∘ ϑ_i by ``lax.scan``; theta0 8-tuple (...), factors 8-tuple (N, ...)."""
+
+    def body(theta, f):
+        new = dqmul(theta, f)
+        if renormalize:
+            new = normalize(new)
+        return new, new
+
+    body = jax.checkpoint(body)
+    N = factors[0].shape[0]
+    if checkpoint_every is None or checkpoint_every >= N:
+        _, states = jax.lax.scan(body, theta0, factors, unroll=unroll)
+        return states
+
+    # Two-level (√N-style) checkpointing: only block boundaries are stored for the backward pass.
+    K = int(checkpoint_every)
+    blocks = -(-N // K)
+    pad = blocks * K - N
+    ident = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    blocked = tuple(
+        jnp.concatenate([f, jnp.full((pad, *f.shape[1:]), e, f.dtype)]).reshape(
+            blocks, K, *f.shape[1:]
+        )
+        for f, e in zip(factors, ident, strict=True)
+    )
+
+    @jax.checkpoint
+    def block(theta, fs):
+        return jax.lax.scan(body, theta, fs, unroll=unroll)
+
+    _, states = jax.lax.scan(block, theta0, blocked)
+    return tuple(s.reshape(blocks * K, *s.shape[2:])[:N] for s in states)
+
+
+def _left(theta0, prefix, renormalize: bool):
+    states = dqmul(tuple(t[None] for t in theta0), prefix)
+    return normalize(states) if renormalize else states
+
+
+def chain_associative(theta0, factors, renormalize: bool):
+    """All prefix products by ``lax.associative_scan`` over the step axis, then θ_0 ∘ ·."""
+    prefix = jax.lax.associative_scan(dqmul, factors, axis=0)
+    return _left(theta0, prefix, renormalize)
+
+
+def chain_chunked(theta0, factors, renormalize: bool, chunk: int, unroll: int = 1):
+    """Two-level parallel prefix: scan within chunks in parallel, then across chunk totals.
+
+    The N steps are cut into ⌈N / chunk⌉ chunks. One ``lax.scan`` of ``chunk`` steps runs all
+    chunks at once (vectorised across chunks), giving each chunk's local prefix products; a
+    short sequential scan over the chunk totals gives each chunk's starting state; a last
+    vectorised product applies it. Work is about two products per step.
+    """
+    N = factors[0].shape[0]
+    L = max(1, min(int(chunk), N))
+    blocks = -(-N // L)
+    pad = blocks * L - N
+    ident = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # (L, blocks, ...): the step within a chunk leads, chunks are a batch axis.
+    fs = tuple(
+        jnp.swapaxes(
+            jnp.concatenate([f, jnp.full((pad, *f.shape[1:]), e, f.dtype)]).reshape(
+                blocks, L, *f.shape[1:]
+            ),
+            0,
+            1,
+        )
+        for f, e in zip(factors, ident, strict=True)
+    )
+    start = tuple(jnp.full(f.shape[1:], e, f.dtype) for f, e in zip(fs, ident, strict=True))
+    local = chain_scan(start, fs, renormalize, None, unroll)  # (L, blocks, ...)
+    totals = tuple(s[-1] for s in local)  # (blocks, ...)
+
+    def carry_body(theta, t):
+        new = dqmul(theta, t)
+        if renormalize:
+            new = normalize(new)
+        return new, theta
+
+    _, starts = jax.lax.scan(carry_body, theta0, totals)  # state before each chunk
+    states = dqmul(tuple(s[None] for s in starts), local)  # (L, blocks, ...)
+    if renormalize:
+        states = normalize(states)
+    return tuple(jnp.swapaxes(s, 0, 1).reshape(blocks * L, *s.shape[2:])[:N] for s in states)

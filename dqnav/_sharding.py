@@ -1,0 +1,118 @@
+"""Batch evaluation sharded over devices: a ``jax.sharding`` mesh over the first batch axis.
+
+Every trajectory of a batch is independent, so the batch axis is split over the devices and
+each device integrates its share; XLA's SPMD partitioner needs no communication at all. The
+same code runs on one CPU, on several GPUs, and on several hosts under JAX's distributed
+runtime (``jax.distributed.initialize()``; then pass global ``jax.Array`` inputs, e.g. built by
+``jax.make_array_from_process_local_data``, and a mesh over ``jax.devices()``).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from ._checks import check_finite, is_concrete
+from ._dual_quaternion import DualQuaternion
+from ._integrate import Trajectory, _check_increments, integrate
+
+__all__ = ["integrate_sharded", "batch_mesh"]
+
+
+def batch_mesh(devices=None, axis_name: str = "batch") -> Mesh:
+    """A one-axis mesh over ``devices`` (default: all of ``jax.devices()``)."""
+    devices = jax.devices() if devices is None else list(devices)
+    if not devices:
+        raise ValueError("batch_mesh needs at least one device")
+    return Mesh(np.asarray(devices), (axis_name,))
+
+
+def integrate_sharded(
+    algorithm,
+    p,
+    b,
+    theta0: DualQuaternion | None = None,
+    *,
+    mesh: Mesh | None = None,
+    devices=None,
+    **kwargs,
+) -> Trajectory:
+    """:func:`dqnav.integrate` with the first batch axis sharded over devices.
+
+    Args:
+        algorithm, p, b, theta0: as for :func:`dqnav.integrate`; p and b need at least one
+            batch axis, (B, ..., n, 3). Any B works: the batch is padded with zero increments
+            (and identity initial states) up to a multiple of the device count and the padding
+            is dropped from the result.
+        mesh: a :class:`jax.sharding.Mesh`; its first axis shards the batch (default: a mesh
+            over ``devices``).
+        devices: devices for the default mesh (default: all of ``jax.devices()``).
+        **kwargs: passed to :func:`dqnav.integrate` (``method``, ``renormalize``, ...).
+
+    Returns:
+        The same :class:`Trajectory` as :func:`dqnav.integrate` (to rounding), its arrays
+        sharded over the mesh along the batch axis.
+    """
+    if mesh is not None and devices is not None:
+        raise ValueError("give mesh or devices, not both")
+    p, b = _check_increments(p, b)
+    if p.ndim < 3:
+        raise ValueError(
+            f"integrate_sharded needs a batch axis: p of shape (B, ..., n, 3), got "
+            f"{tuple(p.shape)}; use dqnav.integrate for a single trajectory"
+        )
+    mesh = batch_mesh(devices) if mesh is None else mesh
+    axis = mesh.axis_names[0]
+    count = mesh.shape[axis]
+    batch = p.shape[:-2]
+    if theta0 is None:
+        theta0 = DualQuaternion.identity(batch, p.dtype)
+    elif not isinstance(theta0, DualQuaternion):
+        raise TypeError(f"theta0 must be a DualQuaternion, got {type(theta0).__name__}")
+    else:
+        try:
+            shape = jnp.broadcast_shapes(theta0.shape, batch)
+        except ValueError:
+            raise ValueError(
+                f"theta0 batch shape {theta0.shape} does not broadcast with the increments' "
+                f"batch shape {batch}"
+            ) from None
+        if shape != batch:
+            raise ValueError(
+                f"theta0 batch shape {theta0.shape} is larger than the increments' "
+                f"batch shape {batch}"
+            )
+        theta0 = jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(jnp.asarray(x), (*batch, 4)).astype(p.dtype), theta0
+        )
+        if is_concrete(theta0.real) and is_concrete(theta0.dual):
+            check_finite(theta0.real, "theta0.real")
+            check_finite(theta0.dual, "theta0.dual")
+    B = batch[0]
+    pad = (-B) % count
+    if pad:
+        ident = DualQuaternion.identity((pad, *batch[1:]), p.dtype)
+        p = jnp.concatenate([p, jnp.zeros((pad, *p.shape[1:]), p.dtype)])
+        b = jnp.concatenate([b, jnp.zeros((pad, *b.shape[1:]), b.dtype)])
+        theta0 = jax.tree_util.tree_map(
+            lambda x, e: jnp.concatenate([x, e]), theta0, ident
+        )
+    sharding = NamedSharding(mesh, P(axis))
+    traj = _run(algorithm, p, b, theta0, sharding, tuple(sorted(kwargs.items())))
+    if pad:
+        traj = Trajectory(traj.theta[:B])
+    return traj
+
+
+@functools.partial(jax.jit, static_argnames=("sharding", "options"))
+def _run(algorithm, p, b, theta0, sharding, options):
+    constrain = functools.partial(jax.lax.with_sharding_constraint, shardings=sharding)
+    p, b = constrain(p), constrain(b)
+    theta0 = jax.tree_util.tree_map(constrain, theta0)
+    traj = integrate(algorithm, p, b, theta0, **dict(options))
+    return jax.tree_util.tree_map(constrain, traj)
