@@ -589,16 +589,21 @@ def _run(A, y, w, c0, adam_steps, lbfgs_steps, opt1):
     wp = np.zeros(Jp)
     wp[:J] = w
     cp = jnp.zeros(Rp, dt).at[:R].set(c0)
-    c, lossv, hist = _minimize(
-        jnp.asarray(Ap, dt),
-        jnp.asarray(yp, dt),
-        jnp.asarray(wp, dt),
-        cp,
-        adam_steps=adam_steps,
-        lbfgs_steps=lbfgs_steps,
-        opt1=opt1,
-    )
+    with jax.numpy_dtype_promotion("standard"):  # optax mixes int counters with floats
+        c, lossv, hist = _minimize_checked(
+            jnp.asarray(Ap, dt),
+            jnp.asarray(yp, dt),
+            jnp.asarray(wp, dt),
+            cp,
+            adam_steps=adam_steps,
+            lbfgs_steps=lbfgs_steps,
+            opt1=opt1,
+        )
     return c[:R], lossv, hist
+
+
+def _minimize_checked(*args, **kwargs):
+    return _minimize(*args, **kwargs)
 
 
 def _check_divergence(history: np.ndarray):
@@ -1037,14 +1042,15 @@ def search(
                 w[: m + extra] = 1.0
                 w[m + extra : m + extra + 1] = 1e-3
                 c = jnp.zeros(P, dt)
-            c, _ = _lasso(
-                jnp.asarray(An, dt),
-                jnp.asarray(yn, dt),
-                jnp.asarray(w, dt),
-                jnp.asarray(g, dt),
-                c,
-                steps=int(steps),
-            )
+            with jax.numpy_dtype_promotion("standard"):
+                c, _ = _lasso(
+                    jnp.asarray(An, dt),
+                    jnp.asarray(yn, dt),
+                    jnp.asarray(w, dt),
+                    jnp.asarray(g, dt),
+                    c,
+                    steps=int(steps),
+                )
             cn = np.asarray(c)
             path.append((m, float(g), cn))
             order = np.argsort(-np.abs(cn), kind="stable")
@@ -1145,7 +1151,8 @@ def recover_lebedev_xi(k_max: int = 4, *, init: float = 0.0, steps: int = 60, dt
             A_, y_, w_, c_, adam_steps=steps, lbfgs_steps=steps, opt1=_adam(0.1)
         )
     )
-    xi, _, hist = run(A, Y, Wt, C0)
+    with jax.numpy_dtype_promotion("standard"):  # optax mixes int counters with floats
+        xi, _, hist = run(A, Y, Wt, C0)
     hist = np.asarray(hist, np.float64)
     for h in hist:
         _check_divergence(h)
@@ -1160,3 +1167,80 @@ def recover_lebedev_xi(k_max: int = 4, *, init: float = 0.0, steps: int = 60, dt
                 break
         exact.append(f)
     return structs, xi, exact, hist
+
+
+# ---------------------------------------------------------------------------------------------
+# Measurements on the closed-form motions (used by the experiments, notebooks and tests)
+# ---------------------------------------------------------------------------------------------
+
+
+def coning_drift(algorithm, lam, half_angle: float = 1e-2):
+    """Measured cone-axis error per step, δφ_x/α², of ``algorithm`` on classical coning.
+
+    Full nonlinear computation: increments of :func:`dqnav.motions.coning` (Ω = 1, h = λ) by
+    quadrature, the algorithm's φ of the first step, and the exact φ = log(Λ(0)⁻¹ ∘ Λ(kλ)).
+    Vectorised over an array of λ.
+    """
+    from ._increments import increments
+    from ._quaternion import log_rotation, qconj, qmul
+    from .motions import coning
+
+    m = coning(half_angle, 1.0)
+    k, hist = algorithm.k, algorithm.history
+
+    def one(l_):
+        p, _ = increments(m.omega, m.accel, -hist * l_, l_, hist + k)
+        phi = algorithm.rotation_vector(p)
+        exact = log_rotation(qmul(qconj(m.attitude(0.0)), m.attitude(k * l_)))
+        return (phi - exact)[0] / half_angle**2
+
+    return jax.vmap(one)(jnp.asarray(lam, jnp.result_type(float)))
+
+
+def sculling_velocity_error(algorithm, h, *, periods: float = 1.0, angle=0.05, accel=1.0):
+    """|W_I error| after ``periods`` periods of classical sculling (Ω = 2π) integrated with the
+    transferred algorithm (2.3) and the update (2.8)–(2.9), for sub-interval h (static)."""
+    from ._increments import increments
+    from ._integrate import integrate
+    from .motions import sculling
+
+    m = sculling(angle, accel, 2 * np.pi)
+    k, hist = algorithm.k, algorithm.history
+    N = int(round(periods / (k * h)))
+    p, b = increments(m.omega, m.accel, -hist * h, h, hist + N * k)
+    traj = integrate(algorithm, p, b, m.theta(0.0))
+    v = traj.velocity_I[-1]
+    return float(jnp.linalg.norm(v - m.velocity_I(N * k * h)))
+
+
+def sculling_step_error(algorithm, lam, *, angle: float = 1e-3, accel: float = 1.0):
+    """Measured δφ°_z/(A_θ A_a) of the first step on classical sculling (Ω = 1, h = λ).
+
+    Full nonlinear computation: increments of :func:`dqnav.motions.sculling` (phase 0), the
+    transferred algorithm (2.3), and the exact (φ, φ°) = log_dual(θ(0)⁻¹ ∘ θ(kλ)). Vectorised
+    over an array of λ.
+    """
+    from ._dual_quaternion import log_dual
+    from ._increments import increments
+    from .motions import sculling
+
+    m = sculling(angle, accel, 1.0)
+    k, hist = algorithm.k, algorithm.history
+
+    def one(l_):
+        p, b = increments(m.omega, m.accel, -hist * l_, l_, hist + k)
+        _, phi0 = algorithm.dual_rotation_vector(p, b)
+        _, ex0 = log_dual(m.theta(0.0).conjugate() @ m.theta(k * l_))
+        return (phi0 - ex0)[2] / (angle * accel)
+
+    return jax.vmap(one)(jnp.asarray(lam, jnp.result_type(float)))
+
+
+def series_value(result: FitResult, lam, kind: str | None = None):
+    """The predicted ε² error per step Σ_m e_m λ^m of a fitted algorithm (coning/sculling)."""
+    kind = kind or objective(result.objective.name).series_kind
+    sysm = objective(kind).system(result.structure)
+    c = np.asarray(result.algorithm.coefficients, np.float64)
+    r = sysm.A @ c - sysm.y
+    lam = np.asarray(lam, np.float64)
+    return sum(rj * lam**p for rj, p in zip(r, sysm.powers, strict=True))
