@@ -1244,3 +1244,11 @@ def series_value(result: FitResult, lam, kind: str | None = None):
     r = sysm.A @ c - sysm.y
     lam = np.asarray(lam, np.float64)
     return sum(rj * lam**p for rj, p in zip(r, sysm.powers, strict=True))
+
+
+def coning_leading(result: FitResult, kind: str = "coning") -> LeadingTerm:
+    """Leading term in Ωh of the classical coning (or sculling) drift of a fitted algorithm."""
+    obj = objective(kind)
+    sysm = obj.system(result.structure)
+    c = np.asarray(result.algorithm.coefficients, np.float64)
+    return _leading(sysm, c, result.exact, obj, result.structure, sysm.exact)
