@@ -178,8 +178,13 @@ def _left(theta0, prefix, renormalize: bool):
 
 def chain_associative(theta0, factors, renormalize: bool):
     """All prefix products by ``lax.associative_scan`` over the step axis, then θ_0 ∘ ·."""
-    prefix = jax.lax.associative_scan(dqmul, factors, axis=0)
-    return _left(theta0, prefix, renormalize)
+
+    # One stacked (8, N, ...) operand rather than eight: a far smaller graph to compile.
+    def combine(x, y):
+        return jnp.stack(dqmul(tuple(x), tuple(y)))
+
+    prefix = jax.lax.associative_scan(combine, jnp.stack(factors), axis=1)
+    return _left(theta0, tuple(prefix), renormalize)
 
 
 def chain_chunked(theta0, factors, renormalize: bool, chunk: int, unroll: int = 1):

@@ -196,7 +196,7 @@ def integrate(
             axis first (default; fast). ``False`` runs the reference path built from
             :class:`DualQuaternion` products; both give the same result to rounding.
         unroll: steps per loop iteration of the sequential scans (fused path only; default
-            8 when there is no batch, else 1).
+            1, measured fastest on XLA:CPU).
         chunk: steps per chunk for ``method="chunked"`` (default about √(16 N)).
 
     Returns:
@@ -264,25 +264,38 @@ def integrate(
 
 def _integrate_fused(algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk):
     """The same chain on eight component arrays (N, ...): see :mod:`dqnav._fused`."""
+    if unroll is None:
+        unroll = 1  # XLA:CPU measured slower and far slower to compile with unrolling
+    N = (p.shape[-2] - algorithm.history) // algorithm.k
+    if chunk is None:
+        chunk = max(1, int(round((16 * N) ** 0.5)))
+    options = (method, bool(renormalize), checkpoint_every, int(unroll), int(chunk))
+    leaves = jax.tree_util.tree_leaves(algorithm)
+    if all(isinstance(x, (jax.Array, np.ndarray)) for x in leaves):
+        # A pytree of arrays (e.g. Bilinear): compiled once per shape, also when called eagerly.
+        return _fused_core_jit(algorithm, p, b, theta0, options)
+    return _fused_core(algorithm, p, b, theta0, options)
+
+
+def _fused_core(algorithm, p, b, theta0, options):
+    method, renormalize, checkpoint_every, unroll, chunk = options
 
     def factors_of(p_, b_):
         return _fused.exp_dual(*_fused.rotation_vectors(algorithm, p_, b_))
 
     # Recomputed in the backward pass rather than stored: only p, b are kept.
     factors = jax.checkpoint(factors_of)(p, b)  # 8 arrays (N, ...)
-    N = factors[0].shape[0]
     t0 = tuple(theta0.real[..., i] for i in range(4)) + tuple(theta0.dual[..., i] for i in range(4))
-    if unroll is None:
-        unroll = 8 if p.ndim == 2 else 1
     if method == "scan":
         states = _fused.chain_scan(t0, factors, renormalize, checkpoint_every, unroll)
     elif method == "associative":
         states = _fused.chain_associative(t0, factors, renormalize)
     else:
-        if chunk is None:
-            chunk = max(1, int(round((16 * N) ** 0.5)))
         states = _fused.chain_chunked(t0, factors, renormalize, chunk, unroll)
     full = [jnp.concatenate([s0[None], s], axis=0) for s0, s in zip(t0, states, strict=True)]
     real = jnp.moveaxis(jnp.stack(full[:4], axis=-1), 0, -2)
     dual = jnp.moveaxis(jnp.stack(full[4:], axis=-1), 0, -2)
     return Trajectory(DualQuaternion(real, dual))
+
+
+_fused_core_jit = jax.jit(_fused_core, static_argnames=("options",))
