@@ -87,13 +87,22 @@ def exp_dual(phi, phi0):
     d = phi[0] * phi0[0] + phi[1] * phi0[1] + phi[2] * phi0[2]
     small = x < _EXP_SERIES_BELOW
     xs = jnp.where(small, x, jnp.zeros_like(x))
-    xf = jnp.where(small, jnp.ones_like(x), x)
-    n = jnp.sqrt(xf)
-    ch = jnp.cos(0.5 * n)
-    sf = jnp.sin(0.5 * n) / n
-    c = jnp.where(small, _series(xs, _COS_HALF), ch)
-    alpha = jnp.where(small, _series(xs, _SINC_HALF), sf)
-    beta = jnp.where(small, _series(xs, _BETA), (sf - 0.5 * ch) / xf)
+    series = (_series(xs, _COS_HALF), _series(xs, _SINC_HALF), _series(xs, _BETA))
+
+    def mixed():
+        xf = jnp.where(small, jnp.ones_like(x), x)
+        n = jnp.sqrt(xf)
+        ch = jnp.cos(0.5 * n)
+        sf = jnp.sin(0.5 * n) / n
+        return (
+            jnp.where(small, series[0], ch),
+            jnp.where(small, series[1], sf),
+            jnp.where(small, series[2], (sf - 0.5 * ch) / xf),
+        )
+
+    # Steps of 1 rad or more are rare: the sines and cosines are computed only when present
+    # (under vmap the cond becomes a select and both are computed, as before).
+    c, alpha, beta = jax.lax.cond(jnp.all(small), lambda: series, mixed)
     bd = beta * d
     return (
         c,
