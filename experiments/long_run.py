@@ -26,15 +26,20 @@ import dqnav  # noqa: E402
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10_000_000)
-    ap.add_argument("--chunk", type=int, default=1_000_000,
-                    help="steps per integrate call (the state is carried between chunks)")
+    ap.add_argument(
+        "--chunk",
+        type=int,
+        default=1_000_000,
+        help="steps per integrate call (the state is carried between chunks)",
+    )
     args = ap.parse_args(argv)
     alg = dqnav.lebedev(2, 1, 0, 2, 1)
     rng = np.random.default_rng(0)
     results = {}
     for renorm in (True, False):
-        run = jax.jit(lambda p, b, th, r=renorm: dqnav.integrate(alg, p, b, th,
-                                                                 renormalize=r).final)
+        run = jax.jit(
+            lambda p, b, th, r=renorm: dqnav.integrate(alg, p, b, th, renormalize=r).final
+        )
         theta = dqnav.DualQuaternion.identity()
         t0 = time.perf_counter()
         done = 0
