@@ -99,9 +99,7 @@ def integrate_sharded(
         ident = DualQuaternion.identity((pad, *batch[1:]), p.dtype)
         p = jnp.concatenate([p, jnp.zeros((pad, *p.shape[1:]), p.dtype)])
         b = jnp.concatenate([b, jnp.zeros((pad, *b.shape[1:]), b.dtype)])
-        theta0 = jax.tree_util.tree_map(
-            lambda x, e: jnp.concatenate([x, e]), theta0, ident
-        )
+        theta0 = jax.tree_util.tree_map(lambda x, e: jnp.concatenate([x, e]), theta0, ident)
     sharding = NamedSharding(mesh, P(axis))
     traj = _run(algorithm, p, b, theta0, sharding, tuple(sorted(kwargs.items())))
     if pad:
