@@ -55,6 +55,8 @@ __all__ = [
     "as_dual_algorithm",
     "error_coefficients",
     "error_terms",
+    "error_terms_many",
+    "DegreeSplit",
     "exact_series",
     "exact_theta_series",
     "increment_series",
@@ -135,9 +137,12 @@ def _rates(omega_derivs, accel_derivs, order: int):
             f"{tuple(w.shape[1:-1])} and {tuple(a.shape[1:-1])}"
         ) from None
     dtype = _float_dtype(w, a)
-    w = jnp.broadcast_to(w, (need, *batch, 3)).astype(dtype)
-    a = jnp.broadcast_to(a, (need, *batch, 3)).astype(dtype)
-    return w, a
+
+    def full(x):
+        x = x.reshape(need, *(1,) * (len(batch) + 2 - x.ndim), *x.shape[1:])
+        return jnp.broadcast_to(x, (need, *batch, 3)).astype(dtype)
+
+    return full(w), full(a)
 
 
 def _taylor(derivs):
@@ -276,18 +281,40 @@ def _hamilton_tensor(dtype):
 
 def _theta_series(wt, at, order):
     """Single motion: Taylor coefficients (order+1, 4) of Λ and M, θ(0) = 1 (1.5)."""
+    R, D = _theta_graded(wt, at, order)
+    return jnp.sum(R, axis=1), jnp.sum(D, axis=1)
+
+
+def _theta_graded(wt, at, order):
+    """Single motion: coefficients (order+1 [t^m], order+1 [ε^d], 4) of Λ and M for the motion
+    scaled ω → εω, a → εa, from the recurrence 2 (m+1) θ_(m+1) = Σ_(j ≤ m) θ_j ∘ εΩ_(m−j).
+
+    θ_m has degree ≤ m in ε, so nothing is lost by keeping degrees 0 … order.
+    """
     G = _hamilton_tensor(wt.dtype)
-    W, A = _pure(wt), _pure(at)  # (n, 4)
-    R = [jnp.zeros((4,), wt.dtype).at[0].set(1.0)]
-    D = [jnp.zeros((4,), wt.dtype)]
-    for m in range(order):
-        Rs, Ds = jnp.stack(R), jnp.stack(D)  # coefficients 0 … m
-        Wr, Ar = W[m::-1], A[m::-1]  # Ω_(m−j), j = 0 … m
-        r = jnp.einsum("ijk,sj,sk->i", G, Rs, Wr)
-        d = jnp.einsum("ijk,sj,sk->i", G, Rs, Ar) + jnp.einsum("ijk,sj,sk->i", G, Ds, Wr)
-        R.append(r / (2.0 * (m + 1)))
-        D.append(d / (2.0 * (m + 1)))
-    return jnp.stack(R), jnp.stack(D)
+    E = order + 1
+    # Toeplitz view of the rates: row m holds Ω_(m−s) for s ≤ m (zero rows beyond)
+    zero_row = jnp.zeros((1, 4), wt.dtype)
+    W = jnp.concatenate([_pure(wt), zero_row])
+    A = jnp.concatenate([_pure(at), zero_row])
+    n = wt.shape[0]
+    idx = np.array([[m - s if s <= m else n for s in range(E)] for m in range(max(order, 1))])
+    Wt, At = W[idx], A[idx]  # (order, E, 4)
+    R = jnp.zeros((E, E, 4), wt.dtype).at[0, 0, 0].set(1.0)
+    D = jnp.zeros((E, E, 4), wt.dtype)
+
+    def up(x):  # multiply by ε: shift the degree axis
+        return jnp.concatenate([jnp.zeros_like(x[:1]), x[:-1]], axis=0)
+
+    def body(m, RD):
+        R, D = RD
+        r = jnp.einsum("ijk,sdj,sk->di", G, R, Wt[m])
+        d = jnp.einsum("ijk,sdj,sk->di", G, R, At[m]) + jnp.einsum("ijk,sdj,sk->di", G, D, Wt[m])
+        c = 1.0 / (2.0 * (m + 1.0))
+        return R.at[m + 1].set(c * up(r)), D.at[m + 1].set(c * up(d))
+
+    R, D = jax.lax.fori_loop(0, order, body, (R, D))
+    return R, D
 
 
 def _cauchy(order, dtype):
@@ -301,27 +328,32 @@ def _cauchy(order, dtype):
 
 
 def _series_log(R, order):
-    """Real quaternion logarithm (the near-identity branch of ``log_rotation``) in series.
+    """Real quaternion logarithm (the near-identity branch of ``log_rotation``) on series.
 
-    R: (order+1, 4) Taylor coefficients of a unit quaternion with R_0 = 1. Returns (order+1, 3)
-    of φ = 2 (v/w) · atan(√y)/√y, y = |v|²/w², by truncated power-series arithmetic. Since
-    v = O(h) here, y = O(h²) and the arctangent series with order//2 + 1 terms is exact through
-    h^order.
+    R: (order+1 [h^m], order+1 [ε^d], 4) coefficients of a unit quaternion with R_00 = 1 and
+    v = O(h). Returns (order+1, order+1, 3) of φ = 2 (v/w) · atan(√y)/√y, y = |v|²/w², in
+    truncated bivariate power-series arithmetic. Since w = 1 + O(h²) and y = O(h²), the
+    series 1/w = Σ (1 − w)^n and atan(√y)/√y = Σ (−y)^n/(2n+1) with order//2 + 1 terms are
+    exact through h^order.
     """
     T = _cauchy(order, R.dtype)
-    mul = lambda x, y: jnp.einsum("ijn,i...,j...->n...", T, x, y)
-    w, v = R[:, 0], R[:, 1:]
-    # 1/w: solve the lower-triangular Toeplitz system (w ·) u = 1
-    Tw = jnp.einsum("ijn,i->nj", T, w)
-    e0 = jnp.zeros_like(w).at[0].set(1.0)
-    u = jax.scipy.linalg.solve_triangular(Tw, e0, lower=True)
-    q = jnp.einsum("ijn,i,jc->nc", T, u, v)  # v / w
-    y = jnp.sum(jnp.stack([mul(q[:, c], q[:, c]) for c in range(3)]), axis=0)
+    mul = lambda x, y: jnp.einsum("ijn,pqr,ip...,jq...->nr...", T, T, x, y)
+    w, v = R[..., 0], R[..., 1:]
+    one = jnp.zeros_like(w).at[0, 0].set(1.0)
+    delta = w - one
     terms = order // 2 + 1
-    acc = jnp.zeros_like(y).at[0].set((-1.0) ** (terms - 1) / (2 * terms - 1))
-    for kk in range(terms - 2, -1, -1):
-        acc = mul(acc, y).at[0].add((-1.0) ** kk / (2 * kk + 1))
-    return 2.0 * jnp.einsum("ijn,i,jc->nc", T, acc, q)
+    # Horner for 1/w = Σ (−δ)^n
+    u = jax.lax.fori_loop(0, terms - 1, lambda _, u: one - mul(delta, u), one)
+    q = mul(u, v)  # v / w
+    y = jnp.einsum("ijn,pqr,ipc,jqc->nr", T, T, q, q)
+
+    def horner(i, acc):  # coefficient of y^n, n = terms − 2 − i: (−1)^n / (2n + 1)
+        n = terms - 2 - i
+        return mul(acc, y) + one * ((1.0 - 2.0 * (n % 2)) / (2.0 * n + 1.0))
+
+    last = (-1.0) ** (terms - 1) / (2 * terms - 1)
+    acc = jax.lax.fori_loop(0, terms - 1, horner, one * last)
+    return 2.0 * mul(acc, q)
 
 
 def _jet(fn, primals, coeffs, order):
@@ -344,15 +376,21 @@ def _jet(fn, primals, coeffs, order):
     return jax.tree.unflatten(treedef, stacked)
 
 
-def _exact_phi(wt, at, order, k):
-    """Single motion: coefficients (order+1, 3) of the exact (φ, φ°) over [t_n, t_n + kh].
+def _exact_graded(wt, at, order, k):
+    """Single motion: the exact (φ, φ°) over [t_n, t_n + kh], graded: (order+1 [h^m],
+    order+1 [ε^d], 3) each, ε the motion amplitude (ω → εω, a → εa).
 
     θ(t_n + kh) has coefficients θ_m k^m of h^m; the dual logarithm is the jvp of the real one
     along the dual part (SPEC.md §3, transference).
     """
-    R, D = _theta_series(wt, at, order)
-    scale = jnp.asarray([float(k) ** m for m in range(order + 1)], wt.dtype)[:, None]
+    R, D = _theta_graded(wt, at, order)
+    scale = jnp.asarray([float(k) ** m for m in range(order + 1)], wt.dtype)[:, None, None]
     return jax.jvp(lambda r: _series_log(r, order), (R * scale,), (D * scale,))
+
+
+def _exact_phi(wt, at, order, k):
+    """Single motion: coefficients (order+1, 3) of the exact (φ, φ°) over [t_n, t_n + kh]."""
+    return tuple(jnp.sum(x, axis=1) for x in _exact_graded(wt, at, order, k))
 
 
 def _alg_phi(alg: _DualAlgorithm, wt, at, order):
@@ -395,17 +433,9 @@ def _alg_low_degree(alg: _DualAlgorithm, wt, at, order):
 
 
 def _exact_low_degree(wt, at, order, k):
-    """Single motion: degree-1 and degree-2 parts of the exact series (derivatives in ε)."""
-
-    def f(eps):
-        return _exact_phi(eps * wt, eps * at, order, k)
-
-    zero = jnp.zeros((), wt.dtype)
-    one = jnp.ones((), wt.dtype)
-    df = lambda e: jax.jvp(f, (e,), (one,))[1]
-    lin = df(zero)
-    d2 = jax.jvp(df, (zero,), (one,))[1]
-    return lin, jax.tree.map(lambda x: 0.5 * x, d2)
+    """Single motion: degree-1 and degree-2 parts of the exact series, and the whole."""
+    phi, phi0 = _exact_graded(wt, at, order, k)
+    return (phi[:, 1], phi0[:, 1]), (phi[:, 2], phi0[:, 2]), (phi.sum(1), phi0.sum(1))
 
 
 def _over_batch(single, w, a):
@@ -415,7 +445,9 @@ def _over_batch(single, w, a):
     wf = jnp.moveaxis(w.reshape(n, -1, 3), 1, 0)
     af = jnp.moveaxis(a.reshape(n, -1, 3), 1, 0)
     out = jax.vmap(single)(_taylor_batched(wf), _taylor_batched(af))
-    return jax.tree.map(lambda x: jnp.moveaxis(x, 0, -2).reshape(*x.shape[1:-1], *batch, 3), out)
+    return jax.tree.map(
+        lambda x: jnp.moveaxis(x, 0, -2).reshape(*x.shape[1:-1], *batch, x.shape[-1]), out
+    )
 
 
 def _taylor_batched(x):  # (B, n, 3)
@@ -495,14 +527,17 @@ class DegreeSplit(NamedTuple):
 
 def _low_degree_single(alg, wt, at, order):
     (al, al0), (ab, ab0) = _alg_low_degree(alg, wt, at, order)
-    (el, el0), (eb, eb0) = _exact_low_degree(wt, at, order, alg.k)
+    (el, el0), (eb, eb0), _ = _exact_low_degree(wt, at, order, alg.k)
     return (al - el, al0 - el0), (ab - eb, ab0 - eb0)
 
 
 def _by_degree_single(alg, wt, at, order):
-    lin, bil = _low_degree_single(alg, wt, at, order)
-    tot = _error_single(alg, wt, at, order)
-    rest = tuple(t - x - y for t, x, y in zip(tot, lin, bil, strict=True))
+    (al, al0), (ab, ab0) = _alg_low_degree(alg, wt, at, order)
+    (el, el0), (eb, eb0), (et, et0) = _exact_low_degree(wt, at, order, alg.k)
+    at_, at0 = _alg_phi(alg, wt, at, order)
+    lin = (al - el, al0 - el0)
+    bil = (ab - eb, ab0 - eb0)
+    rest = (at_ - al - ab - (et - el - eb), at0 - al0 - ab0 - (et0 - el0 - eb0))
     return DegreeSplit(lin, bil, rest)
 
 
@@ -599,26 +634,28 @@ def order(
 
     Expands :func:`step_error` through ``max_order`` on ``samples`` random motions (normal
     derivatives, ``numpy.random.default_rng(seed)``) and returns the first m whose coefficient
-    is above ``tol`` relative to the size of the exact and algorithm coefficients at h^m.
+    is above ``tol`` relative to the size of the exact coefficients (at h^m plus at h¹).
     For a Lebedev structure (2.4) this is 4, or 5 where 2μ₂ − 3kμ₁ = 0 (2.5).
     Raises ValueError if the error vanishes through h^max_order.
     """
     max_order = _check_order(max_order, 1)
     alg = as_dual_algorithm(algorithm, k, history)
     rng = np.random.default_rng(seed)
-    w = jnp.asarray(rng.normal(size=(max_order, samples, 3)))
-    a = jnp.asarray(rng.normal(size=(max_order, samples, 3)))
-    ap, ap0 = algorithm_series(algorithm, w, a, max_order, k=k, history=history)
-    ep, ep0 = exact_series(w, a, max_order, alg.k)
-    for m in range(max_order + 1):
-        for x, y in ((ap[m], ep[m]), (ap0[m], ep0[m])):
-            err = float(jnp.max(jnp.linalg.norm(x - y, axis=-1)))
-            scale = max(
-                float(jnp.max(jnp.linalg.norm(x, axis=-1))),
-                float(jnp.max(jnp.linalg.norm(y, axis=-1))),
-            )
-            if err > tol * scale:
-                return m
+    w = rng.normal(size=(max_order, samples, 3))
+    a = rng.normal(size=(max_order, samples, 3))
+    # expand to h⁵ first (enough for every bilinear algorithm: the cubic terms of the exact
+    # solution appear at h⁵), and further only when the error vanishes that far
+    for depth in sorted({min(5, max_order), max_order}):
+        wj, aj = jnp.asarray(w[:depth]), jnp.asarray(a[:depth])
+        errs = step_error(algorithm, wj, aj, depth, k=k, history=history)
+        exact = exact_series(wj, aj, depth, alg.k)
+        found = []
+        for e, x in zip(errs, exact, strict=True):
+            e = np.linalg.norm(np.asarray(e), axis=-1).max(axis=-1)  # (depth + 1,)
+            x = np.linalg.norm(np.asarray(x), axis=-1).max(axis=-1)
+            found += [m for m in range(depth + 1) if e[m] > tol * (x[m] + x[1])]
+        if found:
+            return min(found)
     raise ValueError(
         f"the error of {alg.label} vanishes through h^{max_order} on random motions; "
         "increase max_order"
@@ -712,29 +749,18 @@ def error_coefficients(algorithm, order: int, *, k=None, history=None) -> Coeffi
     return Coefficients(**out)
 
 
-def _predict(coeffs: Coefficients, w, a):
-    """Degree-1 and -2 parts predicted from coefficients: (phi1, phi2, phi01, phi02) each
-    (order+1, ..., 3), for derivative arrays w, a (D, ..., 3)."""
-    from ._quaternion import cross
-
-    cl, cl0, cb, cb0 = (np.asarray(x, dtype=object) for x in coeffs)
-    M = cl.shape[0]
-    D = cl.shape[1]
-    zero = jnp.zeros_like(w[0])
-    p1, p2, q1, q2 = ([zero] * M for _ in range(4))
-    p1, p2, q1, q2 = list(p1), list(p2), list(q1), list(q2)
-    for m in range(M):
-        for x in range(D):
-            if cl[m, x]:
-                p1[m] = p1[m] + float(cl[m, x]) * w[x]
-            if cl0[m, x]:
-                q1[m] = q1[m] + float(cl0[m, x]) * a[x]
-            for y in range(D):
-                if cb[m, x, y]:
-                    p2[m] = p2[m] + float(cb[m, x, y]) * cross(w[x], w[y])
-                if cb0[m, x, y]:
-                    q2[m] = q2[m] + float(cb0[m, x, y]) * cross(a[x], w[y])
-    return tuple(jnp.stack(v) for v in (p1, p2, q1, q2))
+def _predict(coeffs, w, a):
+    """Degree-1 and -2 parts predicted from coefficients (numpy, float): (phi1, phi2, phi01,
+    phi02), each (order+1, S, 3), for derivative arrays w, a (D, S, 3)."""
+    cl, cl0, cb, cb0 = (np.asarray(x, dtype=np.float64) for x in coeffs)
+    ww = np.cross(w[:, None], w[None, :])  # ω^(x) × ω^(y), (D, D, S, 3)
+    aw = np.cross(a[:, None], w[None, :])  # a^(x) × ω^(y)
+    return (
+        np.einsum("mx,xsc->msc", cl, w),
+        np.einsum("mxy,xysc->msc", cb, ww),
+        np.einsum("mx,xsc->msc", cl0, a),
+        np.einsum("mxy,xysc->msc", cb0, aw),
+    )
 
 
 def _derivative_symbol(base: str, n: int) -> str:
@@ -781,6 +807,18 @@ class ErrorTerms:
             if self.phi.get(m) or self.phi0.get(m) or self.rest_phi.get(m) or self.rest_phi0.get(m):
                 return m
         return None
+
+    def truncated(self, order: int) -> ErrorTerms:
+        """The same terms through h^order only."""
+        cut = lambda d: {m: v for m, v in d.items() if m <= order}
+        return dataclasses.replace(
+            self,
+            order=order,
+            phi=cut(self.phi),
+            phi0=cut(self.phi0),
+            rest_phi=cut(self.rest_phi),
+            rest_phi0=cut(self.rest_phi0),
+        )
 
     def coefficient(self, m: int, a: int, b: int | None = None, dual: bool = False):
         """The coefficient of h^m ω^(a) × ω^(b) (or ω^(a) with b None; a^(a) … when dual)."""
@@ -854,6 +892,22 @@ def _rationalize(x: float, max_denominator: int, zero: float) -> Fraction:
     return Fraction(x).limit_denominator(max_denominator)
 
 
+def _reference_motions(order, seed, samples):
+    """Random integer derivatives (D, samples, 3) for ω and a, for the re-evaluation."""
+    rng = np.random.default_rng(seed)
+    D = max(order, 1)
+    w = rng.integers(-3, 4, size=(D, samples, 3)).astype(np.float64)
+    a = rng.integers(-3, 4, size=(D, samples, 3)).astype(np.float64)
+    return w, a
+
+
+def _measure(algorithm, order, k, history, w, a):
+    """Float coefficients on the basis, and the degree split on the reference motions."""
+    coeffs = error_coefficients(algorithm, order, k=k, history=history)
+    split = step_error_by_degree(algorithm, w, a, order, k=k, history=history)
+    return coeffs, split
+
+
 def error_terms(
     algorithm,
     order: int | None = None,
@@ -872,61 +926,123 @@ def error_terms(
     c_ab (a^(a) × ω^(b) + ω^(a) × a^(b)), the form of (2.7)). For a Lebedev structure (2.4) the
     h⁴ term is k³/(72μ₁)(2μ₂ − 3kμ₁) ω × ω̈ (2.5).
 
-    The coefficients are measured in float64 on integer basis inputs (:func:`
-    error_coefficients`), recovered as fractions with denominator ≤ ``max_denominator`` and
-    confirmed by re-evaluation on ``samples`` random integer motions: the degree-1 and -2
-    parts predicted by the fractions must match the measured ones to 1e-11 relative, else
-    ValueError (or, with ``rational=False``, float coefficients are returned unconfirmed). The
-    part of degree ≥ 3 in the rates (cubic terms of the Bortz equation, from h⁵ on; the same
-    for every bilinear algorithm) is reported apart, by size.
+    The coefficients are measured in float64 on integer basis inputs
+    (:func:`error_coefficients`), recovered as fractions with denominator ≤
+    ``max_denominator`` and confirmed by re-evaluation on ``samples`` random integer motions:
+    the degree-1 and -2 parts predicted by the fractions must match the measured ones to 1e-11
+    relative, else ValueError (with ``rational=False`` float coefficients are returned,
+    unconfirmed). The part of degree ≥ 3 in the rates (cubic and higher terms of the Bortz
+    equation, from h⁵ on; the same for every bilinear algorithm) is reported apart, by size.
 
     Args:
         algorithm: as for :func:`step_error`.
         order: highest power of h; default: the algorithm's :func:`order` (its leading term).
+
+    Returns:
+        an :class:`ErrorTerms`; ``print`` it for terms like ``-1/24 h^4 ω × ω̈``.
     """
-    alg = as_dual_algorithm(algorithm, k, history)
-    if order is None:
-        order = _lowest_order(algorithm, k=k, history=history)
+    kw = dict(
+        max_denominator=max_denominator,
+        rational=rational,
+        seed=seed,
+        samples=samples,
+        k=k,
+        history=history,
+    )
+    if order is not None:
+        return error_terms_many([algorithm], order, **kw)[0]
+    # expand to h⁵ (enough for every bilinear algorithm), further only if all of it vanishes
+    for depth in (5, 8):
+        terms = error_terms_many([algorithm], depth, **kw)[0]
+        lead = terms.leading_order
+        if lead is not None:
+            return terms.truncated(lead)
+    raise ValueError(f"the error of {terms.label} vanishes through h^8; pass order=")
+
+
+def error_terms_many(
+    algorithms,
+    order: int,
+    *,
+    max_denominator: int = 10**6,
+    rational: bool = True,
+    seed: int = 0,
+    samples: int = 4,
+    k=None,
+    history=None,
+) -> list[ErrorTerms]:
+    """:func:`error_terms` for many algorithms at once (through h^order).
+
+    Pytree algorithms of the same structure (e.g. all :class:`dqnav.Bilinear` with the same k
+    and history, whatever their C and label) are stacked and measured in one vmapped,
+    jitted call; other algorithms one by one.
+    """
     order = _check_order(order, 1)
-    coeffs = jax.tree.map(np.asarray, error_coefficients(algorithm, order, k=k, history=history))
+    algorithms = list(algorithms)
+    w, a = _reference_motions(order, seed, samples)
+    wj, aj = jnp.asarray(w), jnp.asarray(a)
+    groups: dict = {}
+    singles = []
+    for n, alg in enumerate(algorithms):
+        as_dual_algorithm(alg, k, history)  # validation
+        leaves, treedef, _ = _split(alg)
+        if treedef is None:
+            singles.append(n)
+        else:
+            key = (treedef, tuple((x.shape, str(x.dtype)) for x in leaves))
+            groups.setdefault(key, []).append((n, leaves))
+    measured: dict = {}
+    for (treedef, _), members in groups.items():
+        stacked = [
+            jnp.stack([jnp.asarray(m[1][i]) for m in members]) for i in range(treedef.num_leaves)
+        ]
+        fn = lambda lv, treedef=treedef: _measure(
+            jax.tree.unflatten(treedef, lv), order, k, history, wj, aj
+        )
+        out = jax.tree.map(np.asarray, jax.vmap(fn)(stacked))
+        for j, (n, _) in enumerate(members):
+            measured[n] = jax.tree.map(lambda x, j=j: x[j], out)
+    for n in singles:
+        measured[n] = jax.tree.map(np.asarray, _measure(algorithms[n], order, k, history, wj, aj))
+    return [
+        _finish(algorithms[n], measured[n], order, w, a, max_denominator, rational, k, history)
+        for n in range(len(algorithms))
+    ]
+
+
+def _finish(algorithm, measured, order, w, a, max_denominator, rational, k, history):
+    alg = as_dual_algorithm(algorithm, k, history)
+    coeffs, split = measured
     zero = 1e-12
     if rational:
-        exact = jax.tree.map(
-            lambda x: np.vectorize(
-                lambda v: _rationalize(float(v), max_denominator, zero), otypes=[object]
-            )(x),
-            coeffs,
+        to_fraction = np.vectorize(
+            lambda v: _rationalize(float(v), max_denominator, zero), otypes=[object]
         )
+        exact = tuple(to_fraction(x) for x in coeffs)
     else:
-        exact = jax.tree.map(lambda x: np.where(np.abs(x) <= zero, 0.0, x), coeffs)
-
-    # re-evaluation on random integer motions
-    rng = np.random.default_rng(seed)
-    D = max(order, 1)
-    w = jnp.asarray(rng.integers(-3, 4, size=(D, samples, 3)).astype(np.float64))
-    a = jnp.asarray(rng.integers(-3, 4, size=(D, samples, 3)).astype(np.float64))
-    split = step_error_by_degree(algorithm, w, a, order, k=k, history=history)
+        exact = tuple(np.where(np.abs(x) <= zero, 0.0, x) for x in coeffs)
     (l1, l0), (b1, b0), (r1, r0) = split
-    p1, p2, q1, q2 = _predict(Coefficients(*exact), w, a)
     if rational:
+        p1, p2, q1, q2 = _predict(exact, w, a)
         for name, meas, pred in (
             ("δφ, degree 1", l1, p1),
             ("δφ, degree 2", b1, p2),
             ("δφ°, degree 1", l0, q1),
             ("δφ°, degree 2", b0, q2),
         ):
-            diff = np.abs(np.asarray(meas) - np.asarray(pred))
-            scale = max(1.0, float(np.max(np.abs(np.asarray(meas)))))
-            if np.max(diff) > 1e-11 * scale:
+            diff = float(np.max(np.abs(meas - pred)))
+            scale = max(1.0, float(np.max(np.abs(meas))))
+            if diff > 1e-11 * scale:
                 raise ValueError(
                     f"{alg.label}: the {name} error terms are not confirmed as rationals with "
-                    f"denominator <= {max_denominator} (mismatch {np.max(diff):.3g} on "
-                    "re-evaluation); the coefficients may be irrational (tuned floats: use "
-                    "rational=False), or the algorithm not rotation-covariant"
+                    f"denominator <= {max_denominator} (mismatch {diff:.3g} on re-evaluation);"
+                    " the coefficients may be irrational (tuned floats: use rational=False), "
+                    "or the algorithm not rotation-covariant"
                 )
-    rest = np.linalg.norm(np.asarray(r1), axis=-1).max(axis=-1)
-    rest0 = np.linalg.norm(np.asarray(r0), axis=-1).max(axis=-1)
-    scale_ref = max(1.0, float(np.max(np.abs(np.asarray(b1)))))
+    total = max(1.0, float(np.max(np.abs(l1 + b1 + r1))), float(np.max(np.abs(l0 + b0 + r0))))
+    rest = np.linalg.norm(r1, axis=-1).max(axis=-1)
+    rest0 = np.linalg.norm(r0, axis=-1).max(axis=-1)
+    D = max(order, 1)
 
     def table(lin, bil):
         out = {}
@@ -950,7 +1066,7 @@ def error_terms(
         order=order,
         phi=table(cl, cb),
         phi0=table(cl0, cb0),
-        rest_phi={m: float(r) for m, r in enumerate(rest) if r > 1e-11 * scale_ref},
-        rest_phi0={m: float(r) for m, r in enumerate(rest0) if r > 1e-11 * scale_ref},
+        rest_phi={m: float(r) for m, r in enumerate(rest) if r > 1e-11 * total},
+        rest_phi0={m: float(r) for m, r in enumerate(rest0) if r > 1e-11 * total},
         exact=rational,
     )
