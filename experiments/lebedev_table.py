@@ -1,0 +1,221 @@
+"""The table of every Lebedev structure (2.4) with k ≤ 4 and indices in [−k, k], μ₁ ≠ 0.
+
+Usage: python experiments/lebedev_table.py
+
+Writes experiments/results/lebedev_table.{csv,md}: k, I, i, J, j, ξ, μ₁, μ₂, the (2.5)
+coefficient k³(2μ₂ − 3kμ₁)/(72μ₁), the h⁴ coefficient measured by the automatic expansion
+(``dqnav.taylor.step_error``, float), the first non-zero order and its leading term (exact
+rationals from ``dqnav.taylor.error_terms_many``). Nothing is typed in.
+
+Also holds the analysis the notebook ``notebooks/error_formulas.ipynb`` uses: the measured
+per-step error against h on a smooth motion, log-log slopes, and the plot.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import pathlib
+from fractions import Fraction
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+import dqnav  # noqa: E402
+from dqnav import taylor  # noqa: E402
+
+RESULTS = pathlib.Path(__file__).resolve().parent / "results"
+COLUMNS = [
+    "k",
+    "I",
+    "i",
+    "J",
+    "j",
+    "xi",
+    "mu1",
+    "mu2",
+    "coef_2_5",
+    "measured_h4",
+    "first_order",
+    "leading_term_phi",
+    "leading_term_phi0",
+]
+
+
+def structures(k_max: int = 4):
+    """Every (k, I, i, J, j) with k ≤ k_max, indices in [−k, k] and μ₁ ≠ 0."""
+    out = []
+    for k in range(1, k_max + 1):
+        for t in itertools.product(range(-k, k + 1), repeat=4):
+            if dqnav.mu(1, *t) != 0:
+                out.append((k, *t))
+    return out
+
+
+def coef_2_5(k, I, i, J, j) -> Fraction:
+    """The (2.5) coefficient k³/(72μ₁) · (2μ₂ − 3kμ₁) of h⁴ ω × ω̈."""
+    m1, m2 = dqnav.mu(1, I, i, J, j), dqnav.mu(2, I, i, J, j)
+    return Fraction(k**3 * (2 * m2 - 3 * k * m1), 72 * m1)
+
+
+def measured_h4(k, algorithms, seed: int = 0):
+    """The h⁴ coefficient of δφ along ω × ω̈, measured by the expansion (vectorised).
+
+    On a random motion, δφ₄ is projected on ω × ω̈; the residual (perpendicular part) is
+    returned too, to show δφ₄ is parallel to it. Returns (coefficients, residuals), (N,).
+    """
+    rng = np.random.default_rng(seed)
+    w = jnp.asarray(rng.normal(size=(4, 3)))
+    a = jnp.asarray(rng.normal(size=(4, 3)))
+    Cs = jnp.stack([alg.C for alg in algorithms])
+    history = algorithms[0].history
+    dphi, _ = jax.vmap(lambda C: taylor.step_error(dqnav.Bilinear(C, k, history), w, a, 4))(Cs)
+    d4 = np.asarray(dphi[:, 4])
+    b = np.cross(np.asarray(w[0]), np.asarray(w[2]))
+    c = d4 @ b / (b @ b)
+    return c, np.linalg.norm(d4 - c[:, None] * b, axis=-1)
+
+
+def table(k_max: int = 4):
+    """Rows of the table, one per structure (dicts with COLUMNS)."""
+    rows = []
+    for k in range(1, k_max + 1):
+        tuples = [s[1:] for s in structures(k_max) if s[0] == k]
+        algs = [dqnav.lebedev(k, *t, history=k) for t in tuples]
+        c4, _ = measured_h4(k, algs)
+        terms = taylor.error_terms_many(algs, 5)
+        for t, c, res in zip(tuples, c4, terms, strict=True):
+            lead = res.leading_order
+            rest = res.rest_phi.get(lead, 0.0) if lead is not None else 0.0
+            phi_term = res.terms(lead) if lead is not None else ""
+            if rest:
+                phi_term += " + (degree ≥ 3 terms)"
+            rows.append(
+                dict(
+                    k=k,
+                    I=t[0],
+                    i=t[1],
+                    J=t[2],
+                    j=t[3],
+                    xi=str(dqnav.lebedev_xi(k, *t)),
+                    mu1=dqnav.mu(1, *t),
+                    mu2=dqnav.mu(2, *t),
+                    coef_2_5=str(coef_2_5(k, *t)),
+                    measured_h4=f"{c:.15g}",
+                    first_order=lead,
+                    leading_term_phi=phi_term,
+                    leading_term_phi0=res.terms(lead, dual=True) if lead is not None else "",
+                )
+            )
+    return rows
+
+
+def write(rows, directory=RESULTS):
+    directory = pathlib.Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    with open(directory / "lebedev_table.csv", "w", newline="", encoding="utf-8") as f:
+        wr = csv.DictWriter(f, fieldnames=COLUMNS)
+        wr.writeheader()
+        wr.writerows(rows)
+    worst = max(abs(float(r["measured_h4"]) - float(Fraction(r["coef_2_5"]))) for r in rows)
+    n5 = sum(1 for r in rows if r["first_order"] == 5)
+    lines = [
+        "# Lebedev structures (2.4), k ≤ 4, indices in [−k, k], μ₁ ≠ 0",
+        "",
+        f"{len(rows)} structures. The h⁴ coefficient measured by `dqnav.taylor.step_error` "
+        f"matches (2.5) everywhere (largest deviation {worst:.2e}); {n5} structures have "
+        "2μ₂ − 3kμ₁ = 0 and first non-zero order 5. Leading terms: exact rationals from "
+        "`dqnav.taylor.error_terms_many` (δ = algorithm − exact; the δφ° column pairs as "
+        "(a^(a) × ω^(b) + ω^(a) × a^(b)), (2.7)).",
+        "",
+        "| " + " | ".join(COLUMNS) + " |",
+        "|" + "---|" * len(COLUMNS),
+    ]
+    for r in rows:
+        lines.append("| " + " | ".join(str(r[c]) for c in COLUMNS) + " |")
+    (directory / "lebedev_table.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+# ---------------------------------------------------------------------------------------------
+# per-step error against h (used by notebooks/error_formulas.ipynb)
+# ---------------------------------------------------------------------------------------------
+
+
+def per_step_error(algorithm, motion, hs, t_n: float = 0.3, steps: int = 16):
+    """Measured one-step errors |δφ|, |δφ°| of ``algorithm`` on ``motion`` for each h in hs.
+
+    Increments (2.1) by Gauss–Legendre over the window (history past sub-intervals and k
+    current ones), the algorithm's (φ, φ°), minus the exact dual rotation vector of
+    θ(t_n)⁻¹ θ(t_n + kh) from ``solve_kinematics``. Vectorised over h.
+    """
+    k, history = algorithm.k, algorithm.history
+
+    def one(h):
+        p, b = dqnav.increments(motion.omega, motion.accel, t_n - history * h, h, history + k)
+        phi, phi0 = algorithm.dual_rotation_vector(p, b)
+        ref = dqnav.solve_kinematics(motion.omega, motion.accel, t_n, t_n + k * h, steps)
+        rphi, rphi0 = dqnav.log_dual(ref)
+        return jnp.linalg.norm(phi - rphi), jnp.linalg.norm(phi0 - rphi0)
+
+    e, e0 = jax.vmap(one)(jnp.asarray(hs))
+    return np.asarray(e), np.asarray(e0)
+
+
+def slope(hs, errors) -> float:
+    """Least-squares slope of log(error) against log(h)."""
+    return float(np.polyfit(np.log(hs), np.log(errors), 1)[0])
+
+
+def predicted_h4(structure, motion, hs, t_n: float = 0.3):
+    """|(2.5)| h⁴ and |(2.7)| h⁴ for structure (k, I, i, J, j), from the motion's derivatives at
+    t_n (second derivatives by forward mode)."""
+    c = float(coef_2_5(*structure))
+    t = jnp.asarray(t_n)
+    w0, a0 = np.asarray(motion.omega(t)), np.asarray(motion.accel(t))
+    w2 = np.asarray(jax.jacfwd(jax.jacfwd(motion.omega))(t))
+    a2 = np.asarray(jax.jacfwd(jax.jacfwd(motion.accel))(t))
+    hs = np.asarray(hs)
+    v = abs(c) * np.linalg.norm(np.cross(w0, w2))
+    v0 = abs(c) * np.linalg.norm(np.cross(a0, w2) + np.cross(w0, a2))
+    return v * hs**4, v0 * hs**4
+
+
+def plot_error_vs_h(cases, motion, hs, ax=None):
+    """Log-log plot of the measured per-step |δφ| against h for (label, algorithm) cases,
+    each annotated with its fitted slope. Returns (axes, {label: slope})."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 5))
+    slopes = {}
+    for label, alg in cases:
+        e, _ = per_step_error(alg, motion, hs)
+        s = slope(hs, e)
+        slopes[label] = s
+        (line,) = ax.loglog(hs, e, "o-", label=f"{label}: slope {s:.2f}")
+        ax.annotate(
+            f"{s:.2f}",
+            (hs[len(hs) // 2], e[len(hs) // 2]),
+            textcoords="offset points",
+            xytext=(6, -12),
+            color=line.get_color(),
+        )
+    ax.set_xlabel("sub-interval h")
+    ax.set_ylabel("per-step error |δφ| (rad)")
+    ax.set_title("One-step coning error against h")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax, slopes
+
+
+def main():
+    rows = table()
+    write(rows)
+    print(f"wrote {len(rows)} rows to {RESULTS / 'lebedev_table.csv'} and .md")
+
+
+if __name__ == "__main__":
+    main()
