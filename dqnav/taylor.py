@@ -563,39 +563,51 @@ _SINGLE = {
 
 
 def _dispatch(what, algorithm, omega_derivs, accel_derivs, order, k, history):
-    """Validate, then run ``_SINGLE[what]`` over the batch under ``jit``.
+    """Validate, then run ``_SINGLE[what]`` over the batch under ``jit``."""
+    as_dual_algorithm(algorithm, k, history)  # validation, eagerly
+    order = _check_order(order)
+    w, a = _rates(omega_derivs, accel_derivs, order)
+    return _jitted(what, algorithm, (w, a), order, k, history)
+
+
+def _jitted(what, algorithm, arrays, order, k, history):
+    """Run ``_run(what)`` under ``jit``.
 
     A pytree algorithm (e.g. Bilinear) passes its array leaves as jit arguments and its
     structure as a static argument (its label is dropped from the cache key); any other
     algorithm is a static argument when hashable, else it is closed over (traced per call).
     """
-    as_dual_algorithm(algorithm, k, history)  # validation, eagerly
-    order = _check_order(order)
-    w, a = _rates(omega_derivs, accel_derivs, order)
     leaves, treedef, static = _split(algorithm)
     if treedef is not None:
-        return _run_pytree(leaves, treedef, w, a, what, order, k, history)
+        return _run_pytree(leaves, treedef, arrays, what, order, k, history)
     try:
         hash(static)
     except TypeError:
-        return jax.jit(lambda w, a: _run(static, w, a, what, order, k, history))(w, a)
-    return _run_static(static, w, a, what, order, k, history)
+        return jax.jit(lambda arrays: _run(static, arrays, what, order, k, history))(arrays)
+    return _run_static(static, arrays, what, order, k, history)
 
 
-def _run(algorithm, w, a, what, order, k, history):
+def _run(algorithm, arrays, what, order, k, history):
     alg = as_dual_algorithm(algorithm, k, history)
+    if what == "measure":  # low-degree terms on basis inputs and the split on references
+        wb, ab, wr, ar = arrays
+        return (
+            _run(alg, (wb, ab), "low_degree", order, k, history),
+            _run(alg, (wr, ar), "by_degree", order, k, history),
+        )
     single = _SINGLE[what]
+    w, a = arrays
     return _over_batch(lambda wt, at: single(alg, wt, at, order), w, a)
 
 
-@functools.partial(jax.jit, static_argnums=(1, 4, 5, 6, 7))
-def _run_pytree(leaves, treedef, w, a, what, order, k, history):
-    return _run(jax.tree.unflatten(treedef, leaves), w, a, what, order, k, history)
+@functools.partial(jax.jit, static_argnums=(1, 3, 4, 5, 6))
+def _run_pytree(leaves, treedef, arrays, what, order, k, history):
+    return _run(jax.tree.unflatten(treedef, leaves), arrays, what, order, k, history)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 3, 4, 5, 6))
-def _run_static(algorithm, w, a, what, order, k, history):
-    return _run(algorithm, w, a, what, order, k, history)
+@functools.partial(jax.jit, static_argnums=(0, 2, 3, 4, 5))
+def _run_static(algorithm, arrays, what, order, k, history):
+    return _run(algorithm, arrays, what, order, k, history)
 
 
 def _split(algorithm):
@@ -712,6 +724,12 @@ def error_coefficients(algorithm, order: int, *, k=None, history=None) -> Coeffi
     """
     as_dual_algorithm(algorithm, k, history)
     order = _check_order(order, 1)
+    wb, ab = _basis_inputs(order)
+    low = _jitted("low_degree", algorithm, (wb, ab), order, k, history)
+    return _read_basis(low, order)
+
+
+def _basis_inputs(order):
     D, items = _basis(order)
     dtype = jnp.result_type(float)
     wb = np.zeros((D, len(items), 3))
@@ -721,9 +739,13 @@ def error_coefficients(algorithm, order: int, *, k=None, history=None) -> Coeffi
             wb[o, n, e] = 1.0
         for o, e in ao.items():
             ab[o, n, e] = 1.0
-    (l1, l0), (b1, b0) = _dispatch(
-        "low_degree", algorithm, jnp.asarray(wb, dtype), jnp.asarray(ab, dtype), order, k, history
-    )
+    return jnp.asarray(wb, dtype), jnp.asarray(ab, dtype)
+
+
+def _read_basis(low, order) -> Coefficients:
+    """Coefficients from the degree-1/2 parts on the basis inputs of :func:`_basis`."""
+    D, items = _basis(order)
+    (l1, l0), (b1, b0) = low
     # each (order+1 [power of h], N [basis input], 3); read e_x for linear terms, e_z = e_x × e_y
     read = {
         "phi_linear": (l1, 0),
@@ -902,10 +924,11 @@ def _reference_motions(order, seed, samples):
 
 
 def _measure(algorithm, order, k, history, w, a):
-    """Float coefficients on the basis, and the degree split on the reference motions."""
-    coeffs = error_coefficients(algorithm, order, k=k, history=history)
-    split = step_error_by_degree(algorithm, w, a, order, k=k, history=history)
-    return coeffs, split
+    """Float coefficients on the basis, and the degree split on the reference motions (one
+    jitted call)."""
+    wb, ab = _basis_inputs(order)
+    low, split = _jitted("measure", algorithm, (wb, ab, w, a), order, k, history)
+    return _read_basis(low, order), DegreeSplit(*split)
 
 
 def error_terms(

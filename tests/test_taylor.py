@@ -274,17 +274,18 @@ def test_worked_examples_and_order():
 
 def test_error_terms_uncompensated_is_the_coning_term():
     """Truth by hand from the Bortz equation: φ = ∫ω + ½∫(∫ω)×ω + …, so for ω = ω₀ + ω̇t the
-    missed term over h is ½ ∫₀^h (ω₀τ + ω̇τ²/2) × (ω₀ + ω̇τ) dτ = h³/12 ω₀ × ω̇."""
-    terms = taylor.error_terms(dqnav.uncompensated(1), 3)
+    missed term over a step H is ½ ∫₀^H (ω₀τ + ω̇τ²/2) × (ω₀ + ω̇τ) dτ = H³/12 ω₀ × ω̇; with
+    H = 2h that is 2/3 h³ ω₀ × ω̇."""
+    terms = taylor.error_terms(dqnav.uncompensated(2), 3)
     assert terms.leading_order == 3
-    assert terms.coefficient(3, 0, 1) == Fraction(-1, 12)
-    assert terms.coefficient(3, 0, 1, dual=True) == Fraction(-1, 12)
-    assert terms.coefficient(3, 1, 0, dual=True) == Fraction(1, 12)
-    assert terms.phi == {3: {(0, 1): Fraction(-1, 12)}}
+    assert terms.coefficient(3, 0, 1) == Fraction(-2, 3)
+    assert terms.coefficient(3, 0, 1, dual=True) == Fraction(-2, 3)
+    assert terms.coefficient(3, 1, 0, dual=True) == Fraction(2, 3)
+    assert terms.phi == {3: {(0, 1): Fraction(-2, 3)}}
     text = str(terms)
     dot = "\u0307"  # combining dot above: ω̇ is "ω" + dot
-    assert f"-1/12 ω × ω{dot}" in text
-    assert f"-1/12 (a × ω{dot} + ω × a{dot})" in text
+    assert f"-2/3 ω × ω{dot}" in text
+    assert f"-2/3 (a × ω{dot} + ω × a{dot})" in text
 
 
 def test_error_terms_recover_formula_2_5():
@@ -339,13 +340,14 @@ def test_error_coefficients_differentiable():
 
 
 def test_tuned_floats_are_not_forced_into_fractions():
-    C = jnp.asarray([[0.0, 1 / 12 + math.pi * 1e-4], [0.0, 0.0]])
-    alg = dqnav.bilinear(1, C, history=1)
+    C = jnp.asarray([[0.0, 2 / 3 + math.pi * 1e-4], [0.0, 0.0]])
+    alg = dqnav.bilinear(2, C)
     with pytest.raises(ValueError, match="not confirmed as rationals"):
-        taylor.error_terms(alg, 4, max_denominator=1000)
-    loose = taylor.error_terms(alg, 4, rational=False)
+        taylor.error_terms(alg, 3, max_denominator=1000)
+    loose = taylor.error_terms(alg, 3, rational=False)
     assert not loose.exact
     assert loose.coefficient(3, 0, 1) != 0  # the h³ term no longer cancels
+    assert isinstance(loose.coefficient(3, 0, 1), float)
 
 
 # ---------------------------------------------------------------------------------------------
