@@ -144,24 +144,38 @@ def write(rows, directory=RESULTS):
 # ---------------------------------------------------------------------------------------------
 
 
-def per_step_error(algorithm, motion, hs, t_n: float = 0.3, steps: int = 16):
+def exact_reference(motion, hs, k: int, t_n: float = 0.3, steps: int = 16):
+    """The exact (φ, φ°) of θ(t_n)⁻¹ θ(t_n + kh) for each h in hs, by ``solve_kinematics``."""
+
+    def one(h):
+        ref = dqnav.solve_kinematics(motion.omega, motion.accel, t_n, t_n + k * h, steps)
+        return dqnav.log_dual(ref)
+
+    return jax.vmap(one)(jnp.asarray(hs))
+
+
+def per_step_error(algorithm, motion, hs, t_n: float = 0.3, reference=None):
     """Measured one-step errors |δφ|, |δφ°| of ``algorithm`` on ``motion`` for each h in hs.
 
     Increments (2.1) by Gauss–Legendre over the window (history past sub-intervals and k
-    current ones), the algorithm's (φ, φ°), minus the exact dual rotation vector of
-    θ(t_n)⁻¹ θ(t_n + kh) from ``solve_kinematics``. Vectorised over h.
+    current ones), the algorithm's (φ, φ°), minus the exact dual rotation vector
+    (:func:`exact_reference`, pass it to reuse it between algorithms with the same k).
+    Vectorised over h.
     """
     k, history = algorithm.k, algorithm.history
+    if reference is None:
+        reference = exact_reference(motion, hs, k, t_n)
 
     def one(h):
         p, b = dqnav.increments(motion.omega, motion.accel, t_n - history * h, h, history + k)
-        phi, phi0 = algorithm.dual_rotation_vector(p, b)
-        ref = dqnav.solve_kinematics(motion.omega, motion.accel, t_n, t_n + k * h, steps)
-        rphi, rphi0 = dqnav.log_dual(ref)
-        return jnp.linalg.norm(phi - rphi), jnp.linalg.norm(phi0 - rphi0)
+        return algorithm.dual_rotation_vector(p, b)
 
-    e, e0 = jax.vmap(one)(jnp.asarray(hs))
-    return np.asarray(e), np.asarray(e0)
+    phi, phi0 = jax.vmap(one)(jnp.asarray(hs))
+    rphi, rphi0 = reference
+    return (
+        np.asarray(jnp.linalg.norm(phi - rphi, axis=-1)),
+        np.asarray(jnp.linalg.norm(phi0 - rphi0, axis=-1)),
+    )
 
 
 def slope(hs, errors) -> float:
@@ -191,8 +205,11 @@ def plot_error_vs_h(cases, motion, hs, ax=None):
     if ax is None:
         _, ax = plt.subplots(figsize=(7, 5))
     slopes = {}
+    references = {}
     for label, alg in cases:
-        e, _ = per_step_error(alg, motion, hs)
+        if alg.k not in references:
+            references[alg.k] = exact_reference(motion, hs, alg.k)
+        e, _ = per_step_error(alg, motion, hs, reference=references[alg.k])
         s = slope(hs, e)
         slopes[label] = s
         (line,) = ax.loglog(hs, e, "o-", label=f"{label}: slope {s:.2f}")
