@@ -31,6 +31,7 @@ __all__ = [
     "chain_scan",
     "chain_associative",
     "chain_chunked",
+    "scan_bilinear",
 ]
 
 # β(x) = (sin(√x/2)/√x − ½ cos(√x/2)) / x = −2 d/dx [sin(√x/2)/√x]: the derivative series.
@@ -58,19 +59,7 @@ def rotation_vectors(algorithm, p, b):
         bt = jnp.moveaxis(b, -2, 0)
         P, B = _rows(pt, k, W, N), _rows(bt, k, W, N)
         C = jnp.asarray(algorithm.C).astype(p.dtype)
-        D = C - C.T
-        phi = [sum(P[a][j] for a in range(history, W)) for j in range(3)]
-        phi0 = [sum(B[a][j] for a in range(history, W)) for j in range(3)]
-        for a in range(W):
-            for c in range(a + 1, W):
-                dac = D[a, c]
-                pp = _cross(P[a], P[c])
-                bp = _cross(B[a], P[c])
-                pb = _cross(P[a], B[c])
-                for j in range(3):
-                    phi[j] = phi[j] + dac * pp[j]
-                    phi0[j] = phi0[j] + dac * (bp[j] + pb[j])
-        return tuple(phi), tuple(phi0)
+        return _bilinear_phi(C - C.T, k, history, P, B)
     from ._integrate import step_windows  # local: _integrate imports this module
 
     phi, phi0 = algorithm.dual_rotation_vector(
@@ -235,3 +224,85 @@ def chain_chunked(theta0, factors, renormalize: bool, chunk: int, unroll: int = 
     if renormalize:
         states = normalize(states)
     return tuple(jnp.swapaxes(s, 0, 1).reshape(blocks * L, *s.shape[2:])[:N] for s in states)
+
+
+def _bilinear_phi(D, k: int, history: int, P, Bv):
+    """(φ, φ°) of one step from its window rows P[a], Bv[a] (3-tuples), D = C − Cᵀ."""
+    W = history + k
+    phi = [sum(P[a][j] for a in range(history, W)) for j in range(3)]
+    phi0 = [sum(Bv[a][j] for a in range(history, W)) for j in range(3)]
+    for a in range(W):
+        for c in range(a + 1, W):
+            dac = D[a, c]
+            pp = _cross(P[a], P[c])
+            bp = _cross(Bv[a], P[c])
+            pb = _cross(P[a], Bv[c])
+            for j in range(3):
+                phi[j] = phi[j] + dac * pp[j]
+                phi0[j] = phi0[j] + dac * (bp[j] + pb[j])
+    return tuple(phi), tuple(phi0)
+
+
+def scan_bilinear(
+    algorithm, p, b, theta0, renormalize: bool, checkpoint_every, unroll: int, final: bool
+):
+    """The whole step — Φ, ϑ = exp_dual(Φ), θ ∘ ϑ — inside one ``lax.scan`` (Bilinear only).
+
+    p, b (..., history + N k, 3) are transposed once to step-major (N, k·3, ...) slabs; the
+    ``history`` past rows a step reads are carried from the previous step. No (N, ...) array of
+    rotation vectors or factors is ever stored. Returns the states θ_1 … θ_N as an 8-tuple of
+    (N, ...) arrays, or, with ``final``, θ_N only as an 8-tuple of (...) arrays.
+    """
+    k, h = algorithm.k, algorithm.history
+    S = p.shape[:-2]
+    nb = len(S)
+    N = (p.shape[-2] - h) // k
+    C = jnp.asarray(algorithm.C).astype(p.dtype)
+    D = C - C.T
+
+    def slab(x):  # (..., h + N k, 3) → (N, k·3, ...): one transpose, no gather
+        x = x[..., h:, :].reshape(*S, N, 3 * k)
+        return jnp.transpose(x, (nb, nb + 1, *range(nb)))
+
+    xs = (slab(p), slab(b))
+    hist = (
+        tuple(tuple(p[..., a, j] for j in range(3)) for a in range(h)),
+        tuple(tuple(b[..., a, j] for j in range(3)) for a in range(h)),
+    )
+
+    def body(carry, x):
+        theta, (hp, hb) = carry
+        px, bx = x
+        P = (*hp, *(tuple(px[3 * r + j] for j in range(3)) for r in range(k)))
+        Bv = (*hb, *(tuple(bx[3 * r + j] for j in range(3)) for r in range(k)))
+        new = dqmul(theta, exp_dual(*_bilinear_phi(D, k, h, P, Bv)))
+        if renormalize:
+            new = normalize(new)
+        return (new, (P[k:], Bv[k:])), (None if final else new)
+
+    body = jax.checkpoint(body)
+    carry0 = (tuple(theta0), hist)
+    if checkpoint_every is None or checkpoint_every >= N:
+        (thetaN, _), states = jax.lax.scan(body, carry0, xs, unroll=unroll)
+        return thetaN if final else states
+
+    # Two-level checkpointing: only block boundaries are stored for the backward pass. Zero
+    # increments pad the last block: their factor is exactly the identity.
+    K = int(checkpoint_every)
+    blocks = -(-N // K)
+    pad = blocks * K - N
+    xs = tuple(
+        jnp.concatenate([x, jnp.zeros((pad, *x.shape[1:]), x.dtype)]).reshape(
+            blocks, K, *x.shape[1:]
+        )
+        for x in xs
+    )
+
+    @jax.checkpoint
+    def block(carry, x):
+        return jax.lax.scan(body, carry, x, unroll=unroll)
+
+    (thetaN, _), states = jax.lax.scan(block, carry0, xs)
+    if final:
+        return thetaN
+    return tuple(s.reshape(blocks * K, *s.shape[2:])[:N] for s in states)

@@ -21,6 +21,7 @@ import numpy as np
 
 from . import _fused
 from ._checks import check_finite, check_last_axis, is_concrete
+from ._coning import Bilinear
 from ._dual_quaternion import DualQuaternion, exp_dual
 
 __all__ = ["Trajectory", "integrate", "step_windows", "step_rotation_vectors", "step_factors"]
@@ -176,6 +177,7 @@ def integrate(
     fused: bool = True,
     unroll: int | None = None,
     chunk: int | None = None,
+    states: str = "all",
 ) -> Trajectory:
     """Integrate gyro and accelerometer increments with a (transferred) coning algorithm.
 
@@ -198,9 +200,18 @@ def integrate(
         unroll: steps per loop iteration of the sequential scans (fused path only; default
             1, measured fastest on XLA:CPU).
         chunk: steps per chunk for ``method="chunked"`` (default about √(16 N)).
+        states: ``"all"`` (default) returns θ_0 … θ_N; ``"final"`` returns θ_N only, as a
+            :class:`Trajectory` of batch shape (..., 1) whose ``.final`` equals that of the
+            full result. It skips writing and transposing the (..., N + 1) output, which is
+            most of the memory traffic when only the end state is evaluated.
 
     Returns:
-        A :class:`Trajectory` with states of batch shape (..., N + 1).
+        A :class:`Trajectory` with states of batch shape (..., N + 1), or (..., 1) with
+        ``states="final"``.
+
+    With ``fused=True``, ``method="scan"`` and a :class:`~dqnav.Bilinear` algorithm, the whole
+    step (Φ, ϑ and the product) runs inside one ``lax.scan`` on step-major slabs of the
+    increments (:func:`dqnav._fused.scan_bilinear`); no per-step array of factors is stored.
     """
     p, b = _check_increments(p, b)
     _steps(algorithm, p.shape[-2])
@@ -241,12 +252,15 @@ def integrate(
         raise ValueError(f"unroll must be a positive int, got {unroll!r}")
     if chunk is not None and (not isinstance(chunk, (int, np.integer)) or chunk < 1):
         raise ValueError(f"chunk must be a positive int, got {chunk!r}")
+    if states not in ("all", "final"):
+        raise ValueError(f"states must be 'all' or 'final', got {states!r}")
     if fused:
         return _integrate_fused(
-            algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk
+            algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk, states
         )
     if method == "chunked":
         raise ValueError("method='chunked' is implemented on the fused path only (fused=True)")
+    states_opt = states
 
     # Recomputed in the backward pass rather than stored: only p, b are kept.
     factors = jax.checkpoint(lambda p_, b_: step_factors(algorithm, p_, b_))(p, b)
@@ -259,17 +273,21 @@ def integrate(
         lambda s0, s: jnp.concatenate([s0[None], s], axis=0), theta0, states
     )
     states = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -2), states)
+    if states_opt == "final":
+        states = jax.tree_util.tree_map(lambda x: x[..., -1:, :], states)
     return Trajectory(states)
 
 
-def _integrate_fused(algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk):
+def _integrate_fused(
+    algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk, states
+):
     """The same chain on eight component arrays (N, ...): see :mod:`dqnav._fused`."""
     if unroll is None:
         unroll = 1  # XLA:CPU measured slower and far slower to compile with unrolling
     N = (p.shape[-2] - algorithm.history) // algorithm.k
     if chunk is None:
         chunk = max(1, int(round((16 * N) ** 0.5)))
-    options = (method, bool(renormalize), checkpoint_every, int(unroll), int(chunk))
+    options = (method, bool(renormalize), checkpoint_every, int(unroll), int(chunk), states)
     leaves = jax.tree_util.tree_leaves(algorithm)
     if all(isinstance(x, (jax.Array, np.ndarray)) for x in leaves):
         # A pytree of arrays (e.g. Bilinear): compiled once per shape, also when called eagerly.
@@ -278,20 +296,41 @@ def _integrate_fused(algorithm, p, b, theta0, method, renormalize, checkpoint_ev
 
 
 def _fused_core(algorithm, p, b, theta0, options):
-    method, renormalize, checkpoint_every, unroll, chunk = options
+    method, renormalize, checkpoint_every, unroll, chunk, which = options
+    t0 = tuple(theta0.real[..., i] for i in range(4)) + tuple(theta0.dual[..., i] for i in range(4))
+    if method == "scan" and type(algorithm) is Bilinear:
+        out = _fused.scan_bilinear(
+            algorithm, p, b, t0, renormalize, checkpoint_every, unroll, which == "final"
+        )
+        if which == "final":
+            return _final_trajectory(out)
+        return _full_trajectory(t0, out)
 
     def factors_of(p_, b_):
         return _fused.exp_dual(*_fused.rotation_vectors(algorithm, p_, b_))
 
     # Recomputed in the backward pass rather than stored: only p, b are kept.
     factors = jax.checkpoint(factors_of)(p, b)  # 8 arrays (N, ...)
-    t0 = tuple(theta0.real[..., i] for i in range(4)) + tuple(theta0.dual[..., i] for i in range(4))
     if method == "scan":
         states = _fused.chain_scan(t0, factors, renormalize, checkpoint_every, unroll)
     elif method == "associative":
         states = _fused.chain_associative(t0, factors, renormalize)
     else:
         states = _fused.chain_chunked(t0, factors, renormalize, chunk, unroll)
+    if which == "final":
+        return _final_trajectory(tuple(s[-1] for s in states))
+    return _full_trajectory(t0, states)
+
+
+def _final_trajectory(theta):
+    """Trajectory of batch shape (..., 1) holding θ_N from an 8-tuple of (...) arrays."""
+    real = jnp.stack(theta[:4], axis=-1)[..., None, :]
+    dual = jnp.stack(theta[4:], axis=-1)[..., None, :]
+    return Trajectory(DualQuaternion(real, dual))
+
+
+def _full_trajectory(t0, states):
+    """Trajectory (..., N + 1) from θ_0 and the states θ_1 … θ_N (8-tuples, step axis first)."""
     full = [jnp.concatenate([s0[None], s], axis=0) for s0, s in zip(t0, states, strict=True)]
     real = jnp.moveaxis(jnp.stack(full[:4], axis=-1), 0, -2)
     dual = jnp.moveaxis(jnp.stack(full[4:], axis=-1), 0, -2)

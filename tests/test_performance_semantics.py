@@ -130,11 +130,19 @@ def test_gradient_fused_reference_and_checkpointing():
     alg = dqnav.lebedev(2, 1, 0, 2, 1)
     p, b = _increments(alg, (2,), 15)
     C = alg.C
-    g_ref = jax.grad(_loss)(C, p, b, fused=False)
-    g = jax.jit(jax.grad(_loss))(C, p, b)
-    g_ck = jax.grad(lambda C_: _loss(C_, p, b, checkpoint_every=7))(C)
-    g_ch = jax.grad(lambda C_: _loss(C_, p, b, method="chunked", chunk=8))(C)
-    for got in (g, g_ck, g_ch):
+
+    # One compiled program for all four gradients (far cheaper than four eager traces).
+    @jax.jit
+    def grads(C, p, b):
+        return (
+            jax.grad(_loss)(C, p, b, fused=False),
+            jax.grad(_loss)(C, p, b),
+            jax.grad(lambda C_: _loss(C_, p, b, checkpoint_every=7))(C),
+            jax.grad(lambda C_: _loss(C_, p, b, method="chunked", chunk=8))(C),
+        )
+
+    g_ref, *others = grads(C, p, b)
+    for got in others:
         np.testing.assert_allclose(np.asarray(got), np.asarray(g_ref), rtol=1e-10, atol=1e-12)
     assert np.abs(np.asarray(g_ref)).max() > 0
 
@@ -163,3 +171,33 @@ def test_validation():
         dqnav.integrate(alg, p, b, method="chunked", fused=False)
     with pytest.raises(ValueError, match="not a multiple"):
         dqnav.integrate(alg, p[:-1], b[:-1])
+
+
+@pytest.mark.parametrize("alg", ALGORITHMS, ids=lambda a: a.label)
+def test_states_final_and_checkpointed_one_scan(alg):
+    """states="final" gives .final of the full run; checkpoint_every (padded) changes nothing."""
+    p, b = _increments(alg, (2,), 23)
+    th0 = dqnav.DualQuaternion.from_attitude_velocity(
+        dqnav.exp_rotation(jnp.array([0.1, -0.2, 0.3])), jnp.array([1.0, 0.5, -2.0])
+    )
+
+    @jax.jit
+    def runs(p, b):
+        full = dqnav.integrate(alg, p, b, th0).theta
+        ck = dqnav.integrate(alg, p, b, th0, checkpoint_every=5).theta
+        fin = dqnav.integrate(alg, p, b, th0, states="final").theta
+        fin_ck = dqnav.integrate(alg, p, b, th0, checkpoint_every=5, states="final").theta
+        fin_ch = dqnav.integrate(alg, p, b, th0, method="chunked", states="final").theta
+        return full, ck, fin, fin_ck, fin_ch
+
+    full, ck, fin, fin_ck, fin_ch = runs(p, b)
+    ref = dqnav.integrate(alg, p, b, th0, fused=False)
+    assert full.shape == (2, 24) and fin.shape == (2, 1)
+    _close(full, ref.theta, 1e-13)
+    _close(ck, full, 1e-14)
+    for got in (fin, fin_ck, fin_ch):
+        _close(got[..., 0], ref.final, 1e-13)
+    ref_fin = dqnav.integrate(alg, p, b, th0, fused=False, states="final")
+    _close(ref_fin.final, ref.final, 0)
+    with pytest.raises(ValueError, match="states"):
+        dqnav.integrate(alg, p, b, states="last")
