@@ -8,17 +8,17 @@ Writes experiments/results/gradient_tuning_{xi,search}.{csv,md} and gradient_tun
 from __future__ import annotations
 
 import argparse
-import csv
-import pathlib
 
 import jax
 import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
+import _results  # noqa: E402  (experiments/ is on sys.path for scripts and notebooks)
+
 from dqnav import lebedev_xi, tune  # noqa: E402
 
-RESULTS = pathlib.Path(__file__).resolve().parent / "results"
+RESULTS = _results.RESULTS
 
 
 def xi_table(k_max: int = 4, init: float = 0.0):
@@ -74,16 +74,7 @@ def search_table(
 
 
 def write(rows, stem):
-    RESULTS.mkdir(exist_ok=True)
-    keys = list(rows[0])
-    with open(RESULTS / f"{stem}.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, keys)
-        w.writeheader()
-        w.writerows(rows)
-    with open(RESULTS / f"{stem}.md", "w") as f:
-        f.write("| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n")
-        for r in rows:
-            f.write("| " + " | ".join(str(r[k]) for k in keys) + " |\n")
+    _results.write_table(rows, stem, skip=())
 
 
 def loss_curves(structs=((2, 1, 0, 2, 1), (1, 1, 0, 0, -1), (3, 1, 0, 3, 2)), init=5.0):

@@ -9,17 +9,17 @@ Writes experiments/results/optimal_sculling.{csv,md,png}.
 from __future__ import annotations
 
 import argparse
-import csv
-import pathlib
 
 import jax
 import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
+import _results  # noqa: E402  (experiments/ is on sys.path for scripts and notebooks)
+
 from dqnav import tune  # noqa: E402
 
-RESULTS = pathlib.Path(__file__).resolve().parent / "results"
+RESULTS = _results.RESULTS
 
 
 def structures(quick: bool = False):
@@ -58,17 +58,7 @@ def table(quick: bool = False):
 
 
 def write_table(rows, stem="optimal_sculling"):
-    RESULTS.mkdir(exist_ok=True)
-    keys = [k for k in rows[0] if k != "result"]
-    with open(RESULTS / f"{stem}.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r[k] for k in keys})
-    with open(RESULTS / f"{stem}.md", "w") as f:
-        f.write("| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n")
-        for r in rows:
-            f.write("| " + " | ".join(str(r[k]) for k in keys) + " |\n")
+    _results.write_table(rows, stem)
 
 
 def velocity_errors(result, lams, angle=1e-3, periods=1.0):
