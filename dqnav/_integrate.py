@@ -14,6 +14,7 @@ the same chain with ``lax.associative_scan`` (parallel in time).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -299,18 +300,12 @@ def _fused_core(algorithm, p, b, theta0, options):
     method, renormalize, checkpoint_every, unroll, chunk, which = options
     t0 = tuple(theta0.real[..., i] for i in range(4)) + tuple(theta0.dual[..., i] for i in range(4))
     if method == "scan" and type(algorithm) is Bilinear:
-        out = _fused.scan_bilinear(
-            algorithm, p, b, t0, renormalize, checkpoint_every, unroll, which == "final"
-        )
+        out = _one_scan(algorithm, p, b, t0, (renormalize, checkpoint_every, unroll, which))
         if which == "final":
             return _final_trajectory(out)
         return _full_trajectory(t0, out)
 
-    def factors_of(p_, b_):
-        return _fused.exp_dual(*_fused.rotation_vectors(algorithm, p_, b_))
-
-    # Recomputed in the backward pass rather than stored: only p, b are kept.
-    factors = jax.checkpoint(factors_of)(p, b)  # 8 arrays (N, ...)
+    factors = _factors(algorithm, p, b)
     if method == "scan":
         states = _fused.chain_scan(t0, factors, renormalize, checkpoint_every, unroll)
     elif method == "associative":
@@ -320,6 +315,42 @@ def _fused_core(algorithm, p, b, theta0, options):
     if which == "final":
         return _final_trajectory(tuple(s[-1] for s in states))
     return _full_trajectory(t0, states)
+
+
+def _factors(algorithm, p, b):
+    """ϑ of every step, 8 arrays (N, ...), vectorised over all steps."""
+
+    def factors_of(p_, b_):
+        return _fused.exp_dual(*_fused.rotation_vectors(algorithm, p_, b_))
+
+    # Recomputed in the backward pass rather than stored: only p, b are kept.
+    return jax.checkpoint(factors_of)(p, b)
+
+
+def _two_stage(algorithm, p, b, t0, opts):
+    """All factors vectorised over the steps, then the chain: the derivative of _one_scan."""
+    renormalize, checkpoint_every, unroll, which = opts
+    states = _fused.chain_scan(t0, _factors(algorithm, p, b), renormalize, checkpoint_every, unroll)
+    return tuple(s[-1] for s in states) if which == "final" else states
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def _one_scan(algorithm, p, b, t0, opts):
+    """The states by :func:`dqnav._fused.scan_bilinear` (one scan doing the whole step).
+
+    Its derivative is that of :func:`_two_stage`, the same function computed in two stages:
+    differentiated, the per-step map runs vectorised over all steps (large fused loops, much
+    faster on XLA:CPU than its derivative inside the scan body), only the chain is sequential.
+    """
+    renormalize, checkpoint_every, unroll, which = opts
+    return _fused.scan_bilinear(
+        algorithm, p, b, t0, renormalize, checkpoint_every, unroll, which == "final"
+    )
+
+
+@_one_scan.defjvp
+def _one_scan_jvp(opts, primals, tangents):
+    return jax.jvp(lambda *a: _two_stage(*a, opts), primals, tangents)
 
 
 def _final_trajectory(theta):

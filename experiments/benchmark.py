@@ -8,6 +8,8 @@ Everything is measured in one run, on the same increments, float64 unless stated
 - a numba-compiled scalar per-step loop and a NumPy per-step loop (vectorised over the batch)
   computing the same states θ_0 … θ_N from the same increments — checked to agree with dqnav;
 - the gradient of a scalar loss of the whole trajectory with respect to the coefficients C;
+- ``states="final"`` (θ_N only, batched and sharded): less output than the numba loop,
+  which writes every state, so those rows are labelled and not like-for-like;
 - float32; peak memory (XLA's buffer assignment for the compiled program); a roofline line from
   the bytes per step and a NumPy-copy bandwidth measurement; python-ins (PyPI) as context.
 
@@ -586,6 +588,26 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
         ratio_to_numba=r["steps_per_s"] / nb_rate,
         **r,
     )
+    # Final state only: dqnav skips the (B, N + 1) output; numba above still writes every state,
+    # so these rows do less work than the comparator (labelled as such).
+    for label, f, args in (
+        (
+            "dqnav integrate states='final' (θ_N only)",
+            lambda p, b: dqnav.integrate(alg, p, b, states="final").theta,
+            (pj, bj),
+        ),
+        (
+            "dqnav integrate_sharded states='final'",
+            lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh, states="final").theta,
+            (ps, bs),
+        ),
+    ):
+        r, out = time_jax(f, args, steps, reps)
+        res["checks"][f"{name} {label} vs numba final max|diff|"] = float(
+            np.abs(states8(out)[:, -1] - numba_run[:, -1]).max()
+        )
+        del out
+        row(alg=name, what=label, shape=f"{B}x{N}", ratio_to_numba=r["steps_per_s"] / nb_rate, **r)
     p32, b32 = pj.astype(jnp.float32), bj.astype(jnp.float32)
     r, out = time_jax(lambda p, b: dqnav.integrate(alg, p, b).theta, (p32, b32), steps, reps)
     res["checks"][f"{name} float32 vs numba float64 max|diff|"] = float(
