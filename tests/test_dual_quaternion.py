@@ -202,17 +202,20 @@ def test_dual_cross():
 ANGLES = [0.0, 1e-9, 1e-5, 1e-3, 0.05, 0.0995, 0.1005, 0.5, 0.999, 1.001, 2.0, 3.0, np.pi - 1e-6]
 
 
-def random_dual_vectors(angle, n=6):
-    u = RNG.normal(size=(n, 3))
+def random_dual_vectors(angle, n=6, rng=RNG):
+    u = rng.normal(size=(n, 3))
     phi = angle * u / np.linalg.norm(u, axis=-1, keepdims=True)
-    return phi, RNG.normal(size=(n, 3))
+    return phi, rng.normal(size=(n, 3))
 
 
 def test_exp_dual_equals_closed_form_across_branches():
-    phis, phi0s = zip(*(random_dual_vectors(a) for a in ANGLES), strict=True)
+    # own generator: the data must not depend on which tests ran before (xdist reorders them)
+    rng = np.random.default_rng(211)
+    phis, phi0s = zip(*(random_dual_vectors(a, rng=rng) for a in ANGLES), strict=True)
     phi, phi0 = np.concatenate(phis), np.concatenate(phi0s)
     jvp, closed = exp_dual(phi, phi0), exp_closed(phi, phi0)
-    dq_close(jvp, closed, atol=4e-16)
+    # two different float formulas of the same function: they agree to a few ulp of each entry
+    dq_close(jvp, closed, atol=4e-16, rtol=3e-16)
     # the dual rotation vector of a unit screw: unit biquaternion
     n2, e2 = norm2(jvp)
     np.testing.assert_allclose(n2, 1, rtol=1e-15)  # a sum of four rounded squares
