@@ -214,12 +214,15 @@ def test_exp_dual_equals_closed_form_across_branches():
     phis, phi0s = zip(*(random_dual_vectors(a, rng=rng) for a in ANGLES), strict=True)
     phi, phi0 = np.concatenate(phis), np.concatenate(phi0s)
     jvp, closed = exp_dual(phi, phi0), exp_closed(phi, phi0)
-    # two different float formulas of the same function: they agree to a few ulp of each entry
-    dq_close(jvp, closed, atol=4e-16, rtol=3e-16)
+    # two different float formulas of the same function; m_j = α φ°_j − β d φ_j is a difference
+    # of terms of order one (|φ°| ~ 1, β d |φ| ≲ 1 for |φ| ≤ π), so they agree to a few ulp of 1
+    dq_close(jvp, closed, atol=1e-15)
     # the dual rotation vector of a unit screw: unit biquaternion
     n2, e2 = norm2(jvp)
     np.testing.assert_allclose(n2, 1, rtol=1e-15)  # a sum of four rounded squares
-    np.testing.assert_allclose(e2, 0, atol=1e-15)
+    # 2 Λ·M is a sum of four rounded products: zero to a few ulp of |Λ||M|
+    bound = 8 * np.finfo(np.float64).eps * np.linalg.norm(jvp.dual, axis=-1)
+    assert np.all(np.abs(e2) <= bound)
 
 
 def mp_lambda(phi):
