@@ -53,8 +53,10 @@ def accuracy_table(motion, duration: float, steps_list, algorithms=None, dtype=j
 
 
 def format_table(rows) -> str:
-    head = f"{'algorithm':<24} {'N':>6} {'H [s]':>9} {'attitude [rad]':>15} " \
-           f"{'|dW_I| [m/s]':>13} {'|dW_E| [m/s]':>13} {'order':>6}"
+    head = (
+        f"{'algorithm':<24} {'N':>6} {'H [s]':>9} {'attitude [rad]':>15} "
+        f"{'|dW_I| [m/s]':>13} {'|dW_E| [m/s]':>13} {'order':>6}"
+    )
     lines = [head, "-" * len(head)]
     prev = {}
     for name, N, H, att, wi, we in rows:
@@ -62,7 +64,9 @@ def format_table(rows) -> str:
         if name in prev and prev[name][1] > 0 and att > 0:
             order = f"{math.log(prev[name][1] / att) / math.log(prev[name][0] / H):6.2f}"
         prev[name] = (H, att)
-        lines.append(f"{name:<24} {N:>6d} {H:>9.2e} {att:>15.3e} {wi:>13.3e} {we:>13.3e} {order:>6}")
+        lines.append(
+            f"{name:<24} {N:>6d} {H:>9.2e} {att:>15.3e} {wi:>13.3e} {we:>13.3e} {order:>6}"
+        )
     return "\n".join(lines)
 
 
@@ -76,8 +80,13 @@ def main(argv=None) -> int:
     parser.add_argument("--frequency", type=float, default=1.0, help="coning frequency [Hz]")
     parser.add_argument("--accel", type=float, default=1.0, help="linear oscillation [m/s^2]")
     parser.add_argument("--duration", type=float, default=2.0, help="integration time [s]")
-    parser.add_argument("--steps", type=int, nargs="+", default=[50, 100, 200, 400],
-                        help="numbers of computation steps N")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        nargs="+",
+        default=[50, 100, 200, 400],
+        help="numbers of computation steps N",
+    )
     parser.add_argument("--float32", action="store_true", help="integrate in float32")
     args = parser.parse_args(argv)
     if args.duration <= 0 or any(s <= 0 for s in args.steps):
@@ -85,12 +94,15 @@ def main(argv=None) -> int:
 
     Om = 2 * np.pi * args.frequency
     motion = motions.coning_sculling(args.half_angle, Om, args.accel, phase=0.3).relative(0.0)
-    print(f"dqnav: coning half-angle {args.half_angle} rad at {args.frequency} Hz with a "
-          f"{args.accel} m/s^2 linear oscillation, {args.duration} s, "
-          f"{'float32' if args.float32 else 'float64'}")
+    print(
+        f"dqnav: coning half-angle {args.half_angle} rad at {args.frequency} Hz with a "
+        f"{args.accel} m/s^2 linear oscillation, {args.duration} s, "
+        f"{'float32' if args.float32 else 'float64'}"
+    )
     print("errors of the final state against the exact closed-form solution\n")
-    rows = accuracy_table(motion, args.duration, args.steps,
-                          dtype=jnp.float32 if args.float32 else jnp.float64)
+    rows = accuracy_table(
+        motion, args.duration, args.steps, dtype=jnp.float32 if args.float32 else jnp.float64
+    )
     print(format_table(rows))
     return 0
 

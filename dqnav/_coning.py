@@ -134,7 +134,11 @@ def uncompensated(k: int, history: int = 0) -> Bilinear:
 
 
 def mu(sigma: int, I: int, i: int, J: int, j: int) -> int:
-    """μ_σ of SPEC.md §2 (corrected): |iJ|(i^σ−J^σ) + |Ij|(I^σ−j^σ) − |IJ|(I^σ−J^σ) − |ij|(i^σ−j^σ)."""
+    """μ_σ of SPEC.md §2 (corrected).
+
+    μ_σ = |iJ|(i^σ−J^σ) + |Ij|(I^σ−j^σ) − |IJ|(I^σ−J^σ) − |ij|(i^σ−j^σ) (the source prints |iI|
+    in the first term, a misprint).
+    """
     s = int(sigma)
     I, i, J, j = (int(v) for v in (I, i, J, j))
     return (

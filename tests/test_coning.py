@@ -76,8 +76,15 @@ def test_k1_structure_is_one_twelfth_previous_cross(rng):
 
 
 @pytest.mark.parametrize(
-    "k,I,i,J,j", [(1, 1, 0, 0, -1), (2, 1, 0, 2, 1), (3, 1, 0, 3, 2), (3, 2, -1, 3, 1),
-                  (4, 2, 0, 4, -2), (2, 2, -1, 1, -2)]
+    "k,I,i,J,j",
+    [
+        (1, 1, 0, 0, -1),
+        (2, 1, 0, 2, 1),
+        (3, 1, 0, 3, 2),
+        (3, 2, -1, 3, 1),
+        (4, 2, 0, 4, -2),
+        (2, 2, -1, 1, -2),
+    ],
 )
 def test_lebedev_is_formula_2_4(rng, k, I, i, J, j):
     alg = dqnav.lebedev(k, I, i, J, j)

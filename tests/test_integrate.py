@@ -13,8 +13,9 @@ FIFTH = [(2, 1, 0, 2, 1), (3, 1, 0, 3, 2)]  # 2 mu2 - 3 k mu1 = 0
 
 def _inc(motion, alg, h, N):
     """Increments for N steps starting at t = 0, with alg.history past sub-intervals."""
-    return dqnav.increments(motion.omega, motion.accel, -alg.history * h, h,
-                            alg.history + N * alg.k)
+    return dqnav.increments(
+        motion.omega, motion.accel, -alg.history * h, h, alg.history + N * alg.k
+    )
 
 
 def _slope(hs, errs):
@@ -148,8 +149,10 @@ def _final_errors(motion, alg, T, N):
     fin = dqnav.integrate(alg, *_inc(motion, alg, T / N / alg.k, N)).final
     exact = motion.theta(T)
     dq = dqnav.qmul(dqnav.qconj(exact.real), fin.real)
-    return (float(jnp.linalg.norm(dqnav.log_rotation(dq))),
-            float(jnp.linalg.norm(fin.velocity_I() - exact.velocity_I())))
+    return (
+        float(jnp.linalg.norm(dqnav.log_rotation(dq))),
+        float(jnp.linalg.norm(fin.velocity_I() - exact.velocity_I())),
+    )
 
 
 def test_classical_coning_drift_beats_uncompensated_by_the_expected_orders():
@@ -166,8 +169,9 @@ def test_classical_coning_drift_beats_uncompensated_by_the_expected_orders():
 
 @pytest.mark.parametrize("phase", [0.0, 0.7])
 def test_classical_sculling_velocity_error_beats_uncompensated(phase):
-    motion = dqnav.motions.sculling(angle_amplitude=0.05, accel_amplitude=2.0,
-                                    frequency=2 * np.pi, phase=phase)
+    motion = dqnav.motions.sculling(
+        angle_amplitude=0.05, accel_amplitude=2.0, frequency=2 * np.pi, phase=phase
+    )
     T, Ns = 1.0, np.array([50, 100, 200])
     unc = [_final_errors(motion, dqnav.uncompensated(2), T, int(N))[1] for N in Ns]
     leb = [_final_errors(motion, dqnav.lebedev(2, 1, 0, 2, 1), T, int(N))[1] for N in Ns]
