@@ -134,20 +134,25 @@ def normalize(x):
     return (*r, *(u - t * v for u, v in zip(d, r, strict=True)))
 
 
-def chain_scan(theta0, factors, renormalize: bool, checkpoint_every, unroll: int = 1):
-    """θ_i = θ_{i−1} ∘ ϑ_i by ``lax.scan``; theta0 8-tuple (...), factors 8-tuple (N, ...)."""
+def chain_scan(
+    theta0, factors, renormalize: bool, checkpoint_every, unroll: int = 1, final: bool = False
+):
+    """θ_i = θ_{i−1} ∘ ϑ_i by ``lax.scan``; theta0 8-tuple (...), factors 8-tuple (N, ...).
+
+    Returns the states (N, ...) or, with ``final``, θ_N only (no per-step output written).
+    """
 
     def body(theta, f):
         new = dqmul(theta, f)
         if renormalize:
             new = normalize(new)
-        return new, new
+        return new, (None if final else new)
 
     body = jax.checkpoint(body)
     N = factors[0].shape[0]
     if checkpoint_every is None or checkpoint_every >= N:
-        _, states = jax.lax.scan(body, theta0, factors, unroll=unroll)
-        return states
+        thetaN, states = jax.lax.scan(body, theta0, factors, unroll=unroll)
+        return thetaN if final else states
 
     # Two-level (√N-style) checkpointing: only block boundaries are stored for the backward pass.
     K = int(checkpoint_every)
@@ -165,7 +170,9 @@ def chain_scan(theta0, factors, renormalize: bool, checkpoint_every, unroll: int
     def block(theta, fs):
         return jax.lax.scan(body, theta, fs, unroll=unroll)
 
-    _, states = jax.lax.scan(block, theta0, blocked)
+    thetaN, states = jax.lax.scan(block, theta0, blocked)
+    if final:
+        return thetaN
     return tuple(s.reshape(blocks * K, *s.shape[2:])[:N] for s in states)
 
 

@@ -179,6 +179,7 @@ def integrate(
     unroll: int | None = None,
     chunk: int | None = None,
     states: str = "all",
+    one_scan: bool = False,
 ) -> Trajectory:
     """Integrate gyro and accelerometer increments with a (transferred) coning algorithm.
 
@@ -210,9 +211,12 @@ def integrate(
         A :class:`Trajectory` with states of batch shape (..., N + 1), or (..., 1) with
         ``states="final"``.
 
-    With ``fused=True``, ``method="scan"`` and a :class:`~dqnav.Bilinear` algorithm, the whole
-    step (Φ, ϑ and the product) runs inside one ``lax.scan`` on step-major slabs of the
-    increments (:func:`dqnav._fused.scan_bilinear`); no per-step array of factors is stored.
+        one_scan: with ``fused=True``, ``method="scan"`` and a :class:`~dqnav.Bilinear`
+            algorithm, run the whole step (Φ, ϑ and the product) inside one ``lax.scan`` on
+            step-major slabs of the increments (:func:`dqnav._fused.scan_bilinear`): no
+            per-step array of factors is stored. Faster when the CPU cores are busy; slower
+            when XLA can spread the vectorised per-step map over idle cores. Derivatives are
+            those of the default path. Ignored otherwise.
     """
     p, b = _check_increments(p, b)
     _steps(algorithm, p.shape[-2])
@@ -257,7 +261,17 @@ def integrate(
         raise ValueError(f"states must be 'all' or 'final', got {states!r}")
     if fused:
         return _integrate_fused(
-            algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk, states
+            algorithm,
+            p,
+            b,
+            theta0,
+            method,
+            renormalize,
+            checkpoint_every,
+            unroll,
+            chunk,
+            states,
+            bool(one_scan),
         )
     if method == "chunked":
         raise ValueError("method='chunked' is implemented on the fused path only (fused=True)")
@@ -280,7 +294,7 @@ def integrate(
 
 
 def _integrate_fused(
-    algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk, states
+    algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk, states, one_scan
 ):
     """The same chain on eight component arrays (N, ...): see :mod:`dqnav._fused`."""
     if unroll is None:
@@ -288,7 +302,15 @@ def _integrate_fused(
     N = (p.shape[-2] - algorithm.history) // algorithm.k
     if chunk is None:
         chunk = max(1, int(round((16 * N) ** 0.5)))
-    options = (method, bool(renormalize), checkpoint_every, int(unroll), int(chunk), states)
+    options = (
+        method,
+        bool(renormalize),
+        checkpoint_every,
+        int(unroll),
+        int(chunk),
+        states,
+        one_scan,
+    )
     leaves = jax.tree_util.tree_leaves(algorithm)
     if all(isinstance(x, (jax.Array, np.ndarray)) for x in leaves):
         # A pytree of arrays (e.g. Bilinear): compiled once per shape, also when called eagerly.
@@ -297,9 +319,9 @@ def _integrate_fused(
 
 
 def _fused_core(algorithm, p, b, theta0, options):
-    method, renormalize, checkpoint_every, unroll, chunk, which = options
+    method, renormalize, checkpoint_every, unroll, chunk, which, one_scan = options
     t0 = tuple(theta0.real[..., i] for i in range(4)) + tuple(theta0.dual[..., i] for i in range(4))
-    if method == "scan" and type(algorithm) is Bilinear:
+    if one_scan and method == "scan" and type(algorithm) is Bilinear:
         out = _one_scan(algorithm, p, b, t0, (renormalize, checkpoint_every, unroll, which))
         if which == "final":
             return _final_trajectory(out)
@@ -307,7 +329,11 @@ def _fused_core(algorithm, p, b, theta0, options):
 
     factors = _factors(algorithm, p, b)
     if method == "scan":
-        states = _fused.chain_scan(t0, factors, renormalize, checkpoint_every, unroll)
+        states = _fused.chain_scan(
+            t0, factors, renormalize, checkpoint_every, unroll, which == "final"
+        )
+        if which == "final":
+            return _final_trajectory(states)
     elif method == "associative":
         states = _fused.chain_associative(t0, factors, renormalize)
     else:

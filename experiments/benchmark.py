@@ -550,6 +550,10 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
         ("dqnav integrate, batched call", lambda p, b: dqnav.integrate(alg, p, b).theta),
         ("dqnav integrate, vmap", jax.vmap(lambda p, b: dqnav.integrate(alg, p, b).theta)),
         (
+            "dqnav integrate one_scan=True (whole step in one scan)",
+            lambda p, b: dqnav.integrate(alg, p, b, one_scan=True).theta,
+        ),
+        (
             "dqnav integrate, reference path (fused=False)",
             lambda p, b: dqnav.integrate(alg, p, b, fused=False).theta,
         ),
@@ -600,6 +604,11 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
             "dqnav integrate_sharded states='final'",
             lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh, states="final").theta,
             (ps, bs),
+        ),
+        (
+            "dqnav integrate one_scan=True, states='final'",
+            lambda p, b: dqnav.integrate(alg, p, b, states="final", one_scan=True).theta,
+            (pj, bj),
         ),
     ):
         r, out = time_jax(f, args, steps, reps)

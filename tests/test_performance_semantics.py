@@ -139,6 +139,7 @@ def test_gradient_fused_reference_and_checkpointing():
             jax.grad(_loss)(C, p, b),
             jax.grad(lambda C_: _loss(C_, p, b, checkpoint_every=7))(C),
             jax.grad(lambda C_: _loss(C_, p, b, method="chunked", chunk=8))(C),
+            jax.grad(lambda C_: _loss(C_, p, b, one_scan=True))(C),
         )
 
     g_ref, *others = grads(C, p, b)
@@ -188,14 +189,24 @@ def test_states_final_and_checkpointed_one_scan(alg):
         fin = dqnav.integrate(alg, p, b, th0, states="final").theta
         fin_ck = dqnav.integrate(alg, p, b, th0, checkpoint_every=5, states="final").theta
         fin_ch = dqnav.integrate(alg, p, b, th0, method="chunked", states="final").theta
-        return full, ck, fin, fin_ck, fin_ch
+        one = dict(one_scan=True)
+        o_full = dqnav.integrate(alg, p, b, th0, **one).theta
+        o_ck = dqnav.integrate(alg, p, b, th0, checkpoint_every=5, **one).theta
+        o_fin = dqnav.integrate(alg, p, b, th0, states="final", **one).theta
+        o_fin_ck = dqnav.integrate(alg, p, b, th0, checkpoint_every=5, states="final", **one)
+        return full, ck, fin, fin_ck, fin_ch, o_full, o_ck, o_fin, o_fin_ck.theta
 
-    full, ck, fin, fin_ck, fin_ch = runs(p, b)
+    full, ck, fin, fin_ck, fin_ch, o_full, o_ck, o_fin, o_fin_ck = runs(p, b)
+    _close(o_full, full, 1e-13)
+    _close(o_ck, full, 1e-13)
+    fin = (fin, fin_ck, fin_ch, o_fin, o_fin_ck)
+    for got in fin:
+        assert got.shape == (2, 1)
     ref = dqnav.integrate(alg, p, b, th0, fused=False)
-    assert full.shape == (2, 24) and fin.shape == (2, 1)
+    assert full.shape == (2, 24)
     _close(full, ref.theta, 1e-13)
     _close(ck, full, 1e-14)
-    for got in (fin, fin_ck, fin_ch):
+    for got in fin:
         _close(got[..., 0], ref.final, 1e-13)
     ref_fin = dqnav.integrate(alg, p, b, th0, fused=False, states="final")
     _close(ref_fin.final, ref.final, 0)
