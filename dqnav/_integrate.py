@@ -95,6 +95,32 @@ def _check_increments(p, b):
     return p, b
 
 
+def initial_state(theta0, batch, dtype) -> DualQuaternion:
+    """θ₀ broadcast to the increments' batch shape (identity when None), checked finite."""
+    if theta0 is None:
+        return DualQuaternion.identity(batch, dtype)
+    if not isinstance(theta0, DualQuaternion):
+        raise TypeError(f"theta0 must be a DualQuaternion, got {type(theta0).__name__}")
+    try:
+        shape = jnp.broadcast_shapes(theta0.shape, batch)
+    except ValueError:
+        raise ValueError(
+            f"theta0 batch shape {theta0.shape} does not broadcast with the increments' "
+            f"batch shape {batch}"
+        ) from None
+    if shape != batch:
+        raise ValueError(
+            f"theta0 batch shape {theta0.shape} is larger than the increments' batch shape {batch}"
+        )
+    theta0 = jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (*batch, 4)).astype(dtype), theta0
+    )
+    if is_concrete(theta0.real) and is_concrete(theta0.dual):
+        check_finite(theta0.real, "theta0.real")
+        check_finite(theta0.dual, "theta0.dual")
+    return theta0
+
+
 def step_windows(x, k: int, history: int):
     """Windows (..., N, history + k, 3) of increments x (..., history + N k, 3)."""
     n = x.shape[-2]
@@ -220,30 +246,7 @@ def integrate(
     """
     p, b = _check_increments(p, b)
     _steps(algorithm, p.shape[-2])
-    batch = p.shape[:-2]
-    if theta0 is None:
-        theta0 = DualQuaternion.identity(batch, p.dtype)
-    else:
-        if not isinstance(theta0, DualQuaternion):
-            raise TypeError(f"theta0 must be a DualQuaternion, got {type(theta0).__name__}")
-        try:
-            shape = jnp.broadcast_shapes(theta0.shape, batch)
-        except ValueError:
-            raise ValueError(
-                f"theta0 batch shape {theta0.shape} does not broadcast with the increments' "
-                f"batch shape {batch}"
-            ) from None
-        if shape != batch:
-            raise ValueError(
-                f"theta0 batch shape {theta0.shape} is larger than the increments' "
-                f"batch shape {batch}"
-            )
-        theta0 = jax.tree_util.tree_map(
-            lambda x: jnp.broadcast_to(x, (*batch, 4)).astype(p.dtype), theta0
-        )
-        if is_concrete(theta0.real):
-            check_finite(theta0.real, "theta0.real")
-            check_finite(theta0.dual, "theta0.dual")
+    theta0 = initial_state(theta0, p.shape[:-2], p.dtype)
 
     if method not in ("scan", "associative", "chunked"):
         raise ValueError(f"method must be 'scan', 'associative' or 'chunked', got {method!r}")

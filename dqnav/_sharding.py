@@ -17,9 +17,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from ._checks import check_finite, is_concrete
 from ._dual_quaternion import DualQuaternion
-from ._integrate import Trajectory, _check_increments, integrate
+from ._integrate import Trajectory, _check_increments, initial_state, integrate
 
 __all__ = ["integrate_sharded", "batch_mesh"]
 
@@ -70,29 +69,7 @@ def integrate_sharded(
     axis = mesh.axis_names[0]
     count = mesh.shape[axis]
     batch = p.shape[:-2]
-    if theta0 is None:
-        theta0 = DualQuaternion.identity(batch, p.dtype)
-    elif not isinstance(theta0, DualQuaternion):
-        raise TypeError(f"theta0 must be a DualQuaternion, got {type(theta0).__name__}")
-    else:
-        try:
-            shape = jnp.broadcast_shapes(theta0.shape, batch)
-        except ValueError:
-            raise ValueError(
-                f"theta0 batch shape {theta0.shape} does not broadcast with the increments' "
-                f"batch shape {batch}"
-            ) from None
-        if shape != batch:
-            raise ValueError(
-                f"theta0 batch shape {theta0.shape} is larger than the increments' "
-                f"batch shape {batch}"
-            )
-        theta0 = jax.tree_util.tree_map(
-            lambda x: jnp.broadcast_to(jnp.asarray(x), (*batch, 4)).astype(p.dtype), theta0
-        )
-        if is_concrete(theta0.real) and is_concrete(theta0.dual):
-            check_finite(theta0.real, "theta0.real")
-            check_finite(theta0.dual, "theta0.dual")
+    theta0 = initial_state(theta0, batch, p.dtype)
     B = batch[0]
     pad = (-B) % count
     if pad:
