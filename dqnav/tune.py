@@ -1005,9 +1005,9 @@ def search(
     min Σ_j w_j r_j(c)² + γ Σ_p |c_p| over the coefficients of every pair p_a × p_b of the
     window is solved by L-BFGS (smoothed |·|, normalised rows; w = 1 on the first m, m + 1 or m + 2
     ordered conditions, 10⁻³ on the next); the m largest |c_p| give a candidate structure, refitted
-    without penalty, then improved by single swaps while that helps. Candidates are ranked by
-    highest polynomial degree, then highest error order, then smallest leading term; the best
-    per m is fitted with :func:`fit` and returned.
+    without penalty, then improved by exchanging one or two pairs while that helps. Candidates
+    are ranked by highest polynomial degree, then highest error order, then smallest leading
+    term; the best per m is fitted with :func:`fit` and returned.
     """
     obj = objective(obj, **objective_kwargs)
     if not obj.rational:
@@ -1055,18 +1055,22 @@ def search(
             path.append((m, float(g), cn))
             order = np.argsort(-np.abs(cn), kind="stable")
             consider(m, [int(p) for p in order[:m]])
-        # refine the pruned support by single swaps (keeps the best)
+        # refine the pruned support by exchanging one pair, then two pairs at once (a two-pair
+        # exchange escapes supports where every single swap loses a condition the pair needs)
         improved = True
         while improved and m in best:
             improved = False
             cur = best[m]
-            for out_p in cur:
-                for in_p in range(P):
-                    if in_p in cur:
-                        continue
-                    consider(m, [p for p in cur if p != out_p] + [in_p])
-                    if best[m] != cur:
-                        improved = True
+            for width in (1, 2):
+                for outs in itertools.combinations(cur, min(width, m)):
+                    rest = [p for p in cur if p not in outs]
+                    others = [p for p in range(P) if p not in cur]
+                    for ins in itertools.combinations(others, len(outs)):
+                        consider(m, rest + list(ins))
+                        if best[m] != cur:
+                            improved = True
+                            break
+                    if improved:
                         break
                 if improved:
                     break

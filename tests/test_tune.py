@@ -288,6 +288,7 @@ def test_recover_lebedev_xi_for_the_whole_table():
         (4, 0, "coning"),
         (2, 1, "coning"),
         (3, 0, "polynomial"),
+        (4, 0, "polynomial"),  # needs the two-pair exchange: p1×p4 + p2×p3 reaches degree 2
         (2, 1, "polynomial"),
     ],
 )
