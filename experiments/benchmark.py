@@ -24,6 +24,7 @@ import os
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 
 import argparse  # noqa: E402
+import functools  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import platform  # noqa: E402
@@ -492,6 +493,20 @@ def markdown(res):
     return "\n".join(lines) + "\n"
 
 
+def timed_row(row, checks, f, args, *, alg, what, shape, steps, reps, nb_rate, check=None):
+    """Time jit(f)(*args), record its row with the ratio to numba, and its agreement check.
+
+    ``check`` is ``(key, compare)``: ``checks[key] = compare(out)`` on the program's output.
+    """
+    r, out = time_jax(f, args, steps, reps)
+    if check is not None:
+        key, compare = check
+        checks[key] = compare(out)
+    del out
+    row(alg=alg, what=what, shape=shape, ratio_to_numba=r["steps_per_s"] / nb_rate, **r)
+    return r
+
+
 def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_long):
     """One batch B × N: numba, NumPy, dqnav (batched, vmap, reference, sharded, float32, grad)."""
     k, h = alg.k, alg.history
@@ -546,6 +561,23 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
         np.abs(np_out - numba_run[:4, :51]).max()
     )
     pj, bj = jnp.asarray(p), jnp.asarray(b)
+    bench = functools.partial(
+        timed_row,
+        row,
+        res["checks"],
+        alg=name,
+        shape=f"{B}x{N}",
+        steps=steps,
+        reps=reps,
+        nb_rate=nb_rate,
+    )
+
+    def all_states(out):
+        return float(np.abs(states8(out) - numba_run).max())
+
+    def final_state(out):
+        return float(np.abs(states8(out)[:, -1] - numba_run[:, -1]).max())
+
     for label, f in (
         ("dqnav integrate, batched call", lambda p, b: dqnav.integrate(alg, p, b).theta),
         ("dqnav integrate, vmap", jax.vmap(lambda p, b: dqnav.integrate(alg, p, b).theta)),
@@ -560,37 +592,17 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
     ):
         if "reference" in label and B > 1000:
             continue
-        r, out = time_jax(f, (pj, bj), steps, reps)
-        if "batched" in label:
-            res["checks"][f"{name} dqnav vs numba max|diff| {B}x{N}"] = float(
-                np.abs(states8(out) - numba_run).max()
-            )
-        row(
-            alg=name,
-            what=label,
-            shape=f"{B}x{N}",
-            ratio_to_numba=r["steps_per_s"] / nb_rate,
-            **r,
+        check = (
+            (f"{name} dqnav vs numba max|diff| {B}x{N}", all_states) if "batched" in label else None
         )
-        del out
+        bench(f, (pj, bj), what=label, check=check)
     ps = jax.device_put(pj, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
     bs = jax.device_put(bj, ps.sharding)
-    r, out = time_jax(
+    bench(
         lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta,
         (ps, bs),
-        steps,
-        reps,
-    )
-    res["checks"][f"{name} sharded vs numba max|diff| {B}x{N}"] = float(
-        np.abs(states8(out) - numba_run).max()
-    )
-    del out
-    row(
-        alg=name,
         what=f"dqnav integrate_sharded ({len(mesh.devices)} CPU devices)",
-        shape=f"{B}x{N}",
-        ratio_to_numba=r["steps_per_s"] / nb_rate,
-        **r,
+        check=(f"{name} sharded vs numba max|diff| {B}x{N}", all_states),
     )
     # Final state only: dqnav skips the (B, N + 1) output; numba above still writes every state,
     # so these rows do less work than the comparator (labelled as such).
@@ -611,38 +623,18 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
             (pj, bj),
         ),
     ):
-        r, out = time_jax(f, args, steps, reps)
-        res["checks"][f"{name} {label} vs numba final max|diff|"] = float(
-            np.abs(states8(out)[:, -1] - numba_run[:, -1]).max()
-        )
-        del out
-        row(alg=name, what=label, shape=f"{B}x{N}", ratio_to_numba=r["steps_per_s"] / nb_rate, **r)
+        bench(f, args, what=label, check=(f"{name} {label} vs numba final max|diff|", final_state))
     p32, b32 = pj.astype(jnp.float32), bj.astype(jnp.float32)
-    r, out = time_jax(lambda p, b: dqnav.integrate(alg, p, b).theta, (p32, b32), steps, reps)
-    res["checks"][f"{name} float32 vs numba float64 max|diff|"] = float(
-        np.abs(states8(out) - numba_run).max()
-    )
-    del out
-    row(
-        alg=name,
+    bench(
+        lambda p, b: dqnav.integrate(alg, p, b).theta,
+        (p32, b32),
         what="dqnav integrate float32, batched call",
-        shape=f"{B}x{N}",
-        ratio_to_numba=r["steps_per_s"] / nb_rate,
-        **r,
+        check=(f"{name} float32 vs numba float64 max|diff|", all_states),
     )
-    r, out = time_jax(
+    bench(
         lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta,
         (p32, b32),
-        steps,
-        reps,
-    )
-    del out
-    row(
-        alg=name,
         what="dqnav integrate_sharded float32",
-        shape=f"{B}x{N}",
-        ratio_to_numba=r["steps_per_s"] / nb_rate,
-        **r,
     )
     # gradient of a scalar loss of the whole trajectory wrt the coefficients
     if B <= 1000:
@@ -701,37 +693,30 @@ def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_lon
         ratio_to_numba=(N_numpy / t_np) / nb_rate,
     )
     pj, bj = jnp.asarray(p[0]), jnp.asarray(b[0])
+    bench = functools.partial(
+        timed_row,
+        row,
+        res["checks"],
+        alg=name,
+        shape=f"1x{N_long}",
+        steps=N_long,
+        reps=reps,
+        nb_rate=nb_rate,
+    )
     for method in ("scan", "associative", "chunked"):
-        r, out = time_jax(
+        bench(
             lambda p, b, m=method: dqnav.integrate(alg, p, b, method=m).theta,
             (pj, bj),
-            N_long,
-            reps,
-        )
-        res["checks"][f"{name} {method} vs numba max|diff| 1x{N_long}"] = float(
-            np.abs(states8(out) - numba_run).max()
-        )
-        del out
-        row(
-            alg=name,
             what=f"dqnav integrate method={method!r}",
-            shape=f"1x{N_long}",
-            ratio_to_numba=r["steps_per_s"] / nb_rate,
-            **r,
+            check=(
+                f"{name} {method} vs numba max|diff| 1x{N_long}",
+                lambda out: float(np.abs(states8(out) - numba_run).max()),
+            ),
         )
-    r, out = time_jax(
+    bench(
         lambda p, b: dqnav.integrate(alg, p, b, method="chunked").theta,
         (pj.astype(jnp.float32), bj.astype(jnp.float32)),
-        N_long,
-        reps,
-    )
-    del out
-    row(
-        alg=name,
         what="dqnav integrate method='chunked' float32",
-        shape=f"1x{N_long}",
-        ratio_to_numba=r["steps_per_s"] / nb_rate,
-        **r,
     )
     if name == "k=2":
         for ck in (None, 1000):
