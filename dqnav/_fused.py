@@ -17,6 +17,9 @@ batch. The mathematics is unchanged (SPEC.md §2–§3):
 
 from __future__ import annotations
 
+import functools
+import math
+
 import jax
 import jax.numpy as jnp
 
@@ -32,6 +35,8 @@ __all__ = [
     "chain_associative",
     "chain_chunked",
     "scan_bilinear",
+    "blocked_bilinear",
+    "chunked_bilinear",
 ]
 
 # β(x) = (sin(√x/2)/√x − ½ cos(√x/2)) / x = −2 d/dx [sin(√x/2)/√x]: the derivative series.
@@ -279,12 +284,14 @@ def scan_bilinear(
 
     def body(carry, x):
         theta, (hp, hb) = carry
-        px, bx = x
+        px, bx = x[:2]
         P = (*hp, *(tuple(px[3 * r + j] for j in range(3)) for r in range(k)))
         Bv = (*hb, *(tuple(bx[3 * r + j] for j in range(3)) for r in range(k)))
         new = dqmul(theta, exp_dual(*_bilinear_phi(D, k, h, P, Bv)))
         if renormalize:
             new = normalize(new)
+        if len(x) == 3:  # padding steps (beyond N) leave θ unchanged
+            new = tuple(jnp.where(x[2], u, t) for u, t in zip(new, theta, strict=True))
         return (new, (P[k:], Bv[k:])), (None if final else new)
 
     body = jax.checkpoint(body)
@@ -294,7 +301,8 @@ def scan_bilinear(
         return thetaN if final else states
 
     # Two-level checkpointing: only block boundaries are stored for the backward pass. Zero
-    # increments pad the last block: their factor is exactly the identity.
+    # increments pad the last block and a mask keeps θ unchanged over them (with history
+    # their factor is not the identity: two past rows can still form a cross product).
     K = int(checkpoint_every)
     blocks = -(-N // K)
     pad = blocks * K - N
@@ -304,6 +312,8 @@ def scan_bilinear(
         )
         for x in xs
     )
+    if pad:
+        xs = (*xs, (jnp.arange(blocks * K) < N).reshape(blocks, K))
 
     @jax.checkpoint
     def block(carry, x):
@@ -313,3 +323,278 @@ def scan_bilinear(
     if final:
         return thetaN
     return tuple(s.reshape(blocks * K, *s.shape[2:])[:N] for s in states)
+
+
+def _identity8(shape, dtype):
+    return tuple(jnp.full(shape, e, dtype) for e in (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+
+class _Blocks:
+    """Shapes and per-block pieces of the blocked kernel (static: plain Python ints)."""
+
+    def __init__(self, algorithm, p, block: int, renormalize: bool):
+        self.k, self.h = algorithm.k, algorithm.history
+        self.S = p.shape[:-2]
+        self.n = p.shape[-2]
+        self.N = (self.n - self.h) // self.k
+        self.Bt = math.prod(self.S)
+        self.T = max(1, min(int(block), self.N))
+        self.nb, self.rem = divmod(self.N, self.T)
+        self.renormalize = renormalize
+
+    def flat(self, x):  # (..., n, 3) → (Bt, n, 3)
+        return x.reshape(self.Bt, self.n, 3)
+
+    def slab(self, x2, s0, steps):
+        """Rows s0 k … (s0 + steps) k + h of every trajectory, (Bt, steps k + h, 3)."""
+        return jax.lax.dynamic_slice_in_dim(x2, s0 * self.k, steps * self.k + self.h, axis=1)
+
+    def factors(self, algorithm, xp, xb, steps):
+        """ϑ of the block's steps, 8 × (steps, Bt), from slabs (Bt, steps k + h, 3)."""
+        k, h, Bt = self.k, self.h, self.Bt
+
+        def rows(x):  # rows[a][j] (steps, Bt): row a + i k of step i; the batch axis last
+            xt = jnp.transpose(x.reshape(Bt, -1)).reshape(steps * k + h, 3, Bt)
+            return [
+                [xt[a : a + (steps - 1) * k + 1 : k, j] for j in range(3)] for a in range(h + k)
+            ]
+
+        C = jnp.asarray(algorithm.C).astype(xp.dtype)
+        return exp_dual(*_bilinear_phi(C - C.T, k, h, rows(xp), rows(xb)))
+
+    def step(self, theta, f):
+        new = dqmul(theta, f)
+        return normalize(new) if self.renormalize else new
+
+    def chain(self, theta, factors, write: bool):
+        """θ over the block; with ``write`` also the states stacked (steps, 4, Bt) twice."""
+
+        def body(th, f):
+            new = self.step(th, f)
+            return new, ((jnp.stack(new[:4]), jnp.stack(new[4:])) if write else None)
+
+        return jax.lax.scan(body, theta, factors)
+
+
+def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, starts=False):
+    """The blocked kernel; with ``starts`` also θ at every block start (nb + 1, 8, Bt)."""
+    g = _Blocks(algorithm, p, block, renormalize)
+    p2, b2 = g.flat(p), g.flat(b)
+    dtype = p.dtype
+    N, Bt, T = g.N, g.Bt, g.T
+
+    def run(theta, outs, s0, steps):
+        """Steps s0 … s0 + steps − 1 (s0 may be traced, steps is static)."""
+        factors = g.factors(algorithm, g.slab(p2, s0, steps), g.slab(b2, s0, steps), steps)
+        theta, ys = g.chain(theta, factors, not final)
+        if not final:
+            outs = tuple(
+                jax.lax.dynamic_update_slice(
+                    o, jnp.transpose(y.reshape(steps * 4, Bt)).reshape(Bt, steps, 4), (0, 1 + s0, 0)
+                )
+                for o, y in zip(outs, ys, strict=True)
+            )
+        return theta, outs
+
+    theta = tuple(jnp.reshape(t, (Bt,)).astype(dtype) for t in theta0)
+    outs = ()
+    if not final:
+        outs = tuple(
+            jnp.zeros((Bt, N + 1, 4), dtype).at[:, 0, :].set(jnp.stack(part, axis=-1))
+            for part in (theta[:4], theta[4:])
+        )
+
+    def scan_body(carry, i):
+        new = run(*carry, i * T, T)
+        return new, (jnp.stack(carry[0]) if starts else None)
+
+    kept = [jnp.stack(theta)[None]]
+    if g.nb:
+        (theta, outs), st = jax.lax.scan(scan_body, (theta, outs), jnp.arange(g.nb))
+        if starts:
+            kept = [st]
+    if g.rem:
+        if starts:
+            kept.append(jnp.stack(theta)[None])
+        theta, outs = run(theta, outs, g.nb * T, g.rem)
+    if final:
+        result = tuple(t.reshape(g.S) for t in theta)
+    else:
+        result = tuple(o.reshape(*g.S, N + 1, 4) for o in outs)
+    return (result, jnp.concatenate(kept)) if starts else result
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(4, 5, 6))
+def blocked_bilinear(algorithm, p, b, theta0, renormalize: bool, block: int, final: bool):
+    """The whole step, ``block`` steps at a time, on (trajectory, step)-major increments.
+
+    The default kernel of :func:`dqnav.integrate` for a :class:`~dqnav.Bilinear` algorithm.
+    One ``lax.scan`` runs over blocks of ``block`` steps; each iteration reads the
+    ``block k + history`` increment rows of every trajectory with one dynamic slice of the
+    user's (..., n, 3) arrays, transposes that small slab (it stays in cache) to put the
+    batch axis last, computes Φ, its transference and ϑ = exp_dual(Φ) vectorised over
+    (block, batch), runs the chain θ_i = θ_{i−1} ∘ ϑ_i over the block's steps, and writes the
+    block's states with one transpose and a dynamic update into the (..., N + 1, 4) outputs.
+    No array of N factors or states in step-major order is ever formed, nothing large is
+    transposed, and the working set of an iteration is a few hundred kB.
+
+    Same arithmetic, in the same order, as the two-stage path (:func:`rotation_vectors`,
+    :func:`exp_dual`, :func:`chain_scan`); XLA may fuse it differently, so the two agree to
+    rounding (bit for bit in most cases).
+
+    Reverse mode is the exact discrete adjoint, blocked the same way (a ``custom_vjp``): the
+    forward pass keeps θ at the block starts only (memory (N / block) × batch × 8, whether or
+    not the states are returned); the backward pass runs over the blocks in reverse,
+    recomputes each block's factors and states from its start, and pulls the cotangent back
+    through the steps with the ``jax.vjp`` of one step, then through the factors with the
+    ``jax.vjp`` of the block's factor map (to C, p and b). Forward mode (``jax.jvp``) is not
+    defined for a ``custom_vjp``; ``integrate(..., block=None)`` supports both modes.
+
+    p, b: (..., history + N k, 3); theta0: 8-tuple of (...) arrays. Returns (real, dual) of
+    shape (..., N + 1, 4), or with ``final`` θ_N as an 8-tuple of (...) arrays.
+    """
+    return _blocked_forward(algorithm, p, b, theta0, renormalize, block, final)
+
+
+def _blocked_fwd(algorithm, p, b, theta0, renormalize, block, final):
+    result, starts = _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, True)
+    return result, (algorithm, p, b, starts)
+
+
+def _blocked_bwd(renormalize, block, final, res, ct):
+    algorithm, p, b, starts = res
+    g = _Blocks(algorithm, p, block, renormalize)
+    p2, b2 = g.flat(p), g.flat(b)
+    Bt, T = g.Bt, g.T
+    dtype = p.dtype
+
+    if final:
+        gtheta = tuple(jnp.reshape(c, (Bt,)).astype(dtype) for c in ct)
+        gout = None
+    else:
+        gout = tuple(c.reshape(Bt, g.N + 1, 4).astype(dtype) for c in ct)
+        gtheta = tuple(jnp.zeros((Bt,), dtype) for _ in range(8))
+
+    def out_cotangents(s0, steps):  # cotangents of θ_{s0+1} … θ_{s0+steps}, 8 × (steps, Bt)
+        comps = []
+        for o in gout:
+            y = jax.lax.dynamic_slice_in_dim(o, 1 + s0, steps, axis=1)  # (Bt, steps, 4)
+            y = jnp.transpose(y.reshape(Bt, steps * 4)).reshape(steps, 4, Bt)
+            comps.extend(y[:, j] for j in range(4))
+        return tuple(comps)
+
+    def back(carry, s0, steps, theta_start):
+        gth, galg, gp, gb = carry
+        xp, xb = g.slab(p2, s0, steps), g.slab(b2, s0, steps)
+        factors, f_vjp = jax.vjp(
+            lambda alg, xp_, xb_: g.factors(alg, xp_, xb_, steps), algorithm, xp, xb
+        )
+        # States before each step of the block, recomputed from the block's start.
+        _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
+        go = out_cotangents(s0, steps) if gout is not None else None
+
+        def rbody(gnext, x):
+            th, f = x[:2]
+            if go is not None:
+                gnext = tuple(u + v for u, v in zip(gnext, x[2], strict=True))
+            _, vjp = jax.vjp(g.step, th, f)
+            gprev, gf = vjp(gnext)
+            return gprev, gf
+
+        xs = (prev, factors) if go is None else (prev, factors, go)
+        gth, gfac = jax.lax.scan(rbody, gth, xs, reverse=True)
+        galg_b, gxp, gxb = f_vjp(gfac)
+        galg = jax.tree_util.tree_map(jnp.add, galg, galg_b)
+        # Neighbouring blocks share ``history`` rows: add into the cotangent, do not overwrite.
+        gp = jax.lax.dynamic_update_slice_in_dim(gp, g.slab(gp, s0, steps) + gxp, s0 * g.k, axis=1)
+        gb = jax.lax.dynamic_update_slice_in_dim(gb, g.slab(gb, s0, steps) + gxb, s0 * g.k, axis=1)
+        return gth, galg, gp, gb
+
+    galg = jax.tree_util.tree_map(jnp.zeros_like, algorithm)
+    carry = (gtheta, galg, jnp.zeros_like(p2), jnp.zeros_like(b2))
+    unstack = lambda s: tuple(s[j] for j in range(8))  # noqa: E731
+    if g.rem:
+        carry = back(carry, g.nb * T, g.rem, unstack(starts[-1]))
+    if g.nb:
+
+        def scan_body(c, x):
+            i, st = x
+            return back(c, i * T, T, unstack(st)), None
+
+        carry, _ = jax.lax.scan(scan_body, carry, (jnp.arange(g.nb), starts[: g.nb]), reverse=True)
+    gth, galg, gp, gb = carry
+    if gout is not None:
+        gth = tuple(u + gout[j // 4][:, 0, j % 4] for j, u in enumerate(gth))
+    gt0 = tuple(u.reshape(g.S) for u in gth)
+    return galg, gp.reshape(p.shape), gb.reshape(b.shape), gt0
+
+
+blocked_bilinear.defvjp(_blocked_fwd, _blocked_bwd)
+
+
+def chunked_bilinear(
+    algorithm, p, b, theta0, renormalize: bool, block: int, chunk: int, final: bool
+):
+    """One long run as many short ones: :func:`blocked_bilinear` over chunks, then a fix-up.
+
+    The N steps of each trajectory are cut into ⌈N / chunk⌉ chunks (the last one padded
+    with zero increments; the states past step N are dropped); every chunk, with the
+    ``history`` rows before it, becomes one trajectory of a batch integrated from the
+    identity by :func:`blocked_bilinear`. A short scan over the chunks' end states gives each
+    chunk's starting state, and one vectorised product θ_start ∘ (local state) fixes up the
+    states, as in :func:`chain_chunked`.
+    """
+    k, h = algorithm.k, algorithm.history
+    S = p.shape[:-2]
+    n = p.shape[-2]
+    N = (n - h) // k
+    L = max(1, min(int(chunk), N))
+    nc = -(-N // L)
+    pad = nc * L - N
+    dtype = p.dtype
+
+    def chunks(x):  # (..., n, 3) → (..., nc, h + L k, 3)
+        body = x[..., h:, :]
+        if pad:
+            body = jnp.concatenate([body, jnp.zeros((*S, pad * k, 3), dtype)], axis=-2)
+        body = body.reshape(*S, nc, L * k, 3)
+        if h:
+            hist = jnp.concatenate([x[..., None, :h, :], body[..., :-1, L * k - h :, :]], axis=-3)
+            body = jnp.concatenate([hist, body], axis=-2)
+        return body
+
+    ident = _identity8((*S, nc), dtype)
+    local = blocked_bilinear(algorithm, chunks(p), chunks(b), ident, renormalize, block, False)
+    local = tuple(part[..., i] for part in local for i in range(4))  # 8 × (..., nc, L + 1)
+    totals = tuple(jnp.moveaxis(s[..., -1], -1, 0) for s in local)  # 8 × (nc, ...)
+
+    def carry_body(theta, t):
+        new = dqmul(theta, t)
+        if renormalize:
+            new = normalize(new)
+        return new, theta
+
+    thetaN, starts = jax.lax.scan(carry_body, tuple(theta0), totals)
+    if final:
+        if not pad:
+            return thetaN
+        # The padded steps of the last chunk are not the identity when two history rows form
+        # a cross product: θ_N is the last chunk's start times its local state after step N.
+        last = N - (nc - 1) * L
+        theta = dqmul(tuple(s[-1] for s in starts), tuple(s[..., -1, last] for s in local))
+        return normalize(theta) if renormalize else theta
+    starts = tuple(jnp.moveaxis(s, 0, -1)[..., None] for s in starts)  # (..., nc, 1)
+    states = dqmul(starts, tuple(s[..., 1:] for s in local))  # (..., nc, L)
+    if renormalize:
+        states = normalize(states)
+    states = tuple(s.reshape(*S, nc * L)[..., :N] for s in states)
+    return tuple(
+        jnp.concatenate(
+            [
+                jnp.stack(theta0[4 * j : 4 * j + 4], -1)[..., None, :],
+                jnp.stack(states[4 * j : 4 * j + 4], -1),
+            ],
+            axis=-2,
+        )
+        for j in range(2)
+    )

@@ -206,6 +206,7 @@ def integrate(
     chunk: int | None = None,
     states: str = "all",
     one_scan: bool = False,
+    block: int | None = 16,
 ) -> Trajectory:
     """Integrate gyro and accelerometer increments with a (transferred) coning algorithm.
 
@@ -243,6 +244,13 @@ def integrate(
             per-step array of factors is stored. Faster when the CPU cores are busy; slower
             when XLA can spread the vectorised per-step map over idle cores. Derivatives are
             those of the default path. Ignored otherwise.
+        block: steps per iteration of the blocked kernel (:func:`dqnav._fused.blocked_bilinear`),
+            the default forward path for a :class:`~dqnav.Bilinear` algorithm with
+            ``method="scan"`` or ``"chunked"``: each iteration slices ``block`` steps of every
+            trajectory's increments, computes their factors in cache and runs the chain over
+            them, writing states straight into the (..., N + 1, 4) output. Equal to rounding
+            to ``block=None``, which selects the two-stage path (all factors first, then the
+            chain). Derivatives always come from the two-stage path (a ``custom_jvp``).
     """
     p, b = _check_increments(p, b)
     _steps(algorithm, p.shape[-2])
@@ -262,6 +270,10 @@ def integrate(
         raise ValueError(f"chunk must be a positive int, got {chunk!r}")
     if states not in ("all", "final"):
         raise ValueError(f"states must be 'all' or 'final', got {states!r}")
+    if block is not None and (
+        isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1
+    ):
+        raise ValueError(f"block must be a positive int or None, got {block!r}")
     if fused:
         return _integrate_fused(
             algorithm,
@@ -275,6 +287,7 @@ def integrate(
             chunk,
             states,
             bool(one_scan),
+            None if block is None else int(block),
         )
     if method == "chunked":
         raise ValueError("method='chunked' is implemented on the fused path only (fused=True)")
@@ -297,7 +310,18 @@ def integrate(
 
 
 def _integrate_fused(
-    algorithm, p, b, theta0, method, renormalize, checkpoint_every, unroll, chunk, states, one_scan
+    algorithm,
+    p,
+    b,
+    theta0,
+    method,
+    renormalize,
+    checkpoint_every,
+    unroll,
+    chunk,
+    states,
+    one_scan,
+    block,
 ):
     """The same chain on eight component arrays (N, ...): see :mod:`dqnav._fused`."""
     if unroll is None:
@@ -313,6 +337,7 @@ def _integrate_fused(
         int(chunk),
         states,
         one_scan,
+        block,
     )
     leaves = jax.tree_util.tree_leaves(algorithm)
     if all(isinstance(x, (jax.Array, np.ndarray)) for x in leaves):
@@ -322,8 +347,30 @@ def _integrate_fused(
 
 
 def _fused_core(algorithm, p, b, theta0, options):
-    method, renormalize, checkpoint_every, unroll, chunk, which, one_scan = options
+    method, renormalize, checkpoint_every, unroll, chunk, which, one_scan, block = options
     t0 = tuple(theta0.real[..., i] for i in range(4)) + tuple(theta0.dual[..., i] for i in range(4))
+    if block is not None and type(algorithm) is Bilinear and method in ("scan", "chunked"):
+        if not (one_scan and method == "scan"):
+            out = _blocked(algorithm, p, b, t0, options)
+            if which == "final":
+                return _final_trajectory(out)
+            return Trajectory(DualQuaternion(*out))
+    return _unblocked(algorithm, p, b, t0, options)
+
+
+def _blocked(algorithm, p, b, t0, options):
+    """The blocked kernels (:func:`dqnav._fused.blocked_bilinear`, with its own adjoint).
+
+    Returns (real, dual) arrays (..., N + 1, 4), or θ_N as an 8-tuple with ``states="final"``.
+    """
+    method, renormalize, _, _, chunk, which, _, block = options
+    if method == "scan":
+        return _fused.blocked_bilinear(algorithm, p, b, t0, renormalize, block, which == "final")
+    return _fused.chunked_bilinear(algorithm, p, b, t0, renormalize, block, chunk, which == "final")
+
+
+def _unblocked(algorithm, p, b, t0, options):
+    method, renormalize, checkpoint_every, unroll, chunk, which, one_scan, _ = options
     if one_scan and method == "scan" and type(algorithm) is Bilinear:
         out = _one_scan(algorithm, p, b, t0, (renormalize, checkpoint_every, unroll, which))
         if which == "final":
