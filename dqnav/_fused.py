@@ -442,12 +442,13 @@ def blocked_bilinear(algorithm, p, b, theta0, renormalize: bool, block: int, fin
     :func:`exp_dual`, :func:`chain_scan`); XLA may fuse it differently, so the two agree to
     rounding (bit for bit in most cases).
 
-    Reverse mode is the exact discrete adjoint, blocked the same way (a ``custom_vjp``): the
-    forward pass keeps θ at the block starts only (memory (N / block) × batch × 8, whether or
-    not the states are returned); the backward pass runs over the blocks in reverse,
-    recomputes each block's factors and states from its start, and pulls the cotangent back
-    through the steps with the ``jax.vjp`` of one step, then through the factors with the
-    ``jax.vjp`` of the block's factor map (to C, p and b). Forward mode (``jax.jvp``) is not
+    Reverse mode is the exact discrete adjoint, blocked the same way (a ``custom_vjp``). With
+    all states returned, the backward pass reads the states before each step from the output
+    itself; with ``final``, the forward pass keeps θ at the block starts only (memory
+    (N / block) × batch × 8) and the backward pass recomputes each block's states from its
+    start. It runs over the blocks in reverse, recomputes each block's factors, pulls the
+    cotangent back through the steps with the ``jax.vjp`` of one step, then through the
+    factors with the ``jax.vjp`` of the block's factor map (to C, p and b). Forward mode (``jax.jvp``) is not
     defined for a ``custom_vjp``; ``integrate(..., block=None)`` supports both modes.
 
     p, b: (..., history + N k, 3); theta0: 8-tuple of (...) arrays. Returns (real, dual) of
@@ -457,28 +458,35 @@ def blocked_bilinear(algorithm, p, b, theta0, renormalize: bool, block: int, fin
 
 
 def _blocked_fwd(algorithm, p, b, theta0, renormalize, block, final):
-    result, starts = _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, True)
-    return result, (algorithm, p, b, starts)
+    if final:  # keep θ at the block starts; the backward pass recomputes the states
+        result, starts = _blocked_forward(algorithm, p, b, theta0, renormalize, block, True, True)
+        return result, (algorithm, p, b, starts)
+    result = _blocked_forward(algorithm, p, b, theta0, renormalize, block, False)
+    return result, (algorithm, p, b, result)  # the states are the output: nothing to recompute
 
 
 def _blocked_bwd(renormalize, block, final, res, ct):
-    algorithm, p, b, starts = res
+    algorithm, p, b, saved = res
     g = _Blocks(algorithm, p, block, renormalize)
     p2, b2 = g.flat(p), g.flat(b)
     Bt, T = g.Bt, g.T
     dtype = p.dtype
 
+    def flat_states(pair):
+        return tuple(c.reshape(Bt, g.N + 1, 4).astype(dtype) for c in pair)
+
     if final:
         gtheta = tuple(jnp.reshape(c, (Bt,)).astype(dtype) for c in ct)
         gout = None
     else:
-        gout = tuple(c.reshape(Bt, g.N + 1, 4).astype(dtype) for c in ct)
+        gout = flat_states(ct)
+        states = flat_states(saved)
         gtheta = tuple(jnp.zeros((Bt,), dtype) for _ in range(8))
 
-    def out_cotangents(s0, steps):  # cotangents of θ_{s0+1} … θ_{s0+steps}, 8 × (steps, Bt)
+    def rows8(pair, start, steps):  # rows start … start + steps − 1 of (Bt, N + 1, 4) pairs
         comps = []
-        for o in gout:
-            y = jax.lax.dynamic_slice_in_dim(o, 1 + s0, steps, axis=1)  # (Bt, steps, 4)
+        for o in pair:
+            y = jax.lax.dynamic_slice_in_dim(o, start, steps, axis=1)  # (Bt, steps, 4)
             y = jnp.transpose(y.reshape(Bt, steps * 4)).reshape(steps, 4, Bt)
             comps.extend(y[:, j] for j in range(4))
         return tuple(comps)
@@ -489,9 +497,11 @@ def _blocked_bwd(renormalize, block, final, res, ct):
         factors, f_vjp = jax.vjp(
             lambda alg, xp_, xb_: g.factors(alg, xp_, xb_, steps), algorithm, xp, xb
         )
-        # States before each step of the block, recomputed from the block's start.
-        _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
-        go = out_cotangents(s0, steps) if gout is not None else None
+        if final:  # the states before each step, recomputed from the block's start
+            _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
+            go = None
+        else:
+            prev, go = rows8(states, s0, steps), rows8(gout, 1 + s0, steps)
 
         def rbody(gnext, x):
             th, f = x[:2]
@@ -512,16 +522,18 @@ def _blocked_bwd(renormalize, block, final, res, ct):
 
     galg = jax.tree_util.tree_map(jnp.zeros_like, algorithm)
     carry = (gtheta, galg, jnp.zeros_like(p2), jnp.zeros_like(b2))
-    unstack = lambda s: tuple(s[j] for j in range(8))  # noqa: E731
+    if final:
+        start = lambda i: tuple(saved[i, j] for j in range(8))  # noqa: E731
+    else:
+        start = lambda i: None  # noqa: E731
     if g.rem:
-        carry = back(carry, g.nb * T, g.rem, unstack(starts[-1]))
+        carry = back(carry, g.nb * T, g.rem, start(-1))
     if g.nb:
 
-        def scan_body(c, x):
-            i, st = x
-            return back(c, i * T, T, unstack(st)), None
+        def scan_body(c, i):
+            return back(c, i * T, T, start(i)), None
 
-        carry, _ = jax.lax.scan(scan_body, carry, (jnp.arange(g.nb), starts[: g.nb]), reverse=True)
+        carry, _ = jax.lax.scan(scan_body, carry, jnp.arange(g.nb), reverse=True)
     gth, galg, gp, gb = carry
     if gout is not None:
         gth = tuple(u + gout[j // 4][:, 0, j % 4] for j, u in enumerate(gth))

@@ -228,7 +228,8 @@ def integrate(
             :class:`DualQuaternion` products; both give the same result to rounding.
         unroll: steps per loop iteration of the sequential scans (fused path only; default
             1, measured fastest on XLA:CPU).
-        chunk: steps per chunk for ``method="chunked"`` (default about √(16 N)).
+        chunk: steps per chunk for ``method="chunked"`` (default ⌈N / 512⌉ on the blocked
+            path, about √(16 N) otherwise).
         states: ``"all"`` (default) returns θ_0 … θ_N; ``"final"`` returns θ_N only, as a
             :class:`Trajectory` of batch shape (..., 1) whose ``.final`` equals that of the
             full result. It skips writing and transposing the (..., N + 1) output, which is
@@ -328,7 +329,13 @@ def _integrate_fused(
         unroll = 1  # XLA:CPU measured slower and far slower to compile with unrolling
     N = (p.shape[-2] - algorithm.history) // algorithm.k
     if chunk is None:
-        chunk = max(1, int(round((16 * N) ** 0.5)))
+        if block is not None and type(algorithm) is Bilinear:
+            # The blocked kernel vectorises over (batch × chunks): about 512 chunks keep its
+            # vectors wide (measured best of 128 … 2048 on XLA:CPU); the sequential pass over
+            # the chunk totals stays short.
+            chunk = max(1, -(-N // 512))
+        else:
+            chunk = max(1, int(round((16 * N) ** 0.5)))
     options = (
         method,
         bool(renormalize),

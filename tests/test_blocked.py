@@ -1,0 +1,249 @@
+"""The blocked kernel (the default forward path for Bilinear) and its discrete adjoint.
+
+Truth here is the two-stage path (``block=None``), itself checked against the reference
+biquaternion chain (``fused=False``) in test_performance_semantics and against exact motions in
+test_integrate; and finite differences for the adjoint. No timings: see experiments/benchmark.py.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dqnav
+
+# k = 2 with two past sub-intervals and a cross product between the two past rows: padding
+# steps built from zero increments are then *not* the identity (their window still holds
+# real past rows), which the remainder handling and the chunk padding must get right.
+HISTORY_CROSS = dqnav.bilinear(
+    2,
+    np.array(
+        [
+            [0.0, 0.1, 0.2, 0.3],
+            [0.0, 0.0, 0.1, 0.2],
+            [0.0, 0.0, 0.0, 0.5],
+            [0.0, 0.0, 0.0, 0.0],
+        ]
+    ),
+    history=2,
+    label="history-cross",
+)
+ALGORITHMS = [dqnav.lebedev(2, 1, 0, 2, 1), dqnav.lebedev(4, 2, 0, 4, 2), HISTORY_CROSS]
+IDS = ["lebedev-k2", "lebedev-k4", "history-cross"]
+
+
+def _increments(alg, batch, N, seed=0, dtype=np.float64):
+    rng = np.random.default_rng(seed)
+    n = alg.history + alg.k * N
+    p = rng.normal(size=(*batch, n, 3)) * 0.05
+    b = rng.normal(size=(*batch, n, 3)) * 0.5
+    return jnp.asarray(p, dtype), jnp.asarray(b, dtype)
+
+
+def _theta0(batch, dtype=np.float64):
+    att = dqnav.exp_rotation(jnp.array([0.3, -0.2, 0.1]))
+    th = dqnav.DualQuaternion.from_attitude_velocity(att, jnp.array([1.0, 2.0, -3.0]))
+    th = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (*batch, 4)).astype(dtype), th)
+    return th
+
+
+def _close(x, y, tol):
+    np.testing.assert_allclose(np.asarray(x.real), np.asarray(y.real), rtol=0, atol=tol)
+    np.testing.assert_allclose(np.asarray(x.dual), np.asarray(y.dual), rtol=0, atol=tol)
+
+
+# N = 37 with block 16: two full blocks and a remainder of 5; N = 5 with block 16: one short
+# block only; (2, 3) batches exercise the flattening of several leading axes.
+CASES = [((3,), 37, {}), ((), 40, {}), ((2, 3), 5, {}), ((2,), 37, {"block": 4})]
+
+
+@pytest.mark.parametrize("alg", ALGORITHMS, ids=IDS)
+@pytest.mark.parametrize("batch,N,kw", CASES)
+def test_blocked_forward_equals_two_stage(alg, batch, N, kw):
+    p, b = _increments(alg, batch, N)
+    th0 = _theta0(batch)
+
+    @jax.jit
+    def runs(p, b):
+        out = []
+        for states in ("all", "final"):
+            for renorm in (True, False):
+                opts = dict(states=states, renormalize=renorm)
+                out.append(dqnav.integrate(alg, p, b, th0, **opts, **kw).theta)
+                out.append(dqnav.integrate(alg, p, b, th0, **opts, block=None).theta)
+        return out
+
+    got = runs(p, b)
+    for blocked, two_stage in zip(got[::2], got[1::2], strict=True):
+        assert blocked.shape == two_stage.shape
+        _close(blocked, two_stage, 1e-14)
+    assert got[0].shape == (*batch, N + 1) and got[4].shape == (*batch, 1)
+
+
+@pytest.mark.parametrize("alg", [ALGORITHMS[1], HISTORY_CROSS], ids=IDS[1:])
+def test_chunked_blocked_equals_scan(alg):
+    """Chunks padded (N = 37, chunk 10), with history rows carried across chunk boundaries."""
+    p, b = _increments(alg, (2,), 37)
+    th0 = _theta0((2,))
+    ref = dqnav.integrate(alg, p, b, th0, block=None)
+    for chunk in (10, None):
+        for states in ("all", "final"):
+            got = dqnav.integrate(alg, p, b, th0, method="chunked", chunk=chunk, states=states)
+            want = ref.theta if states == "all" else ref.theta[..., -1:]
+            _close(got.theta, want, 1e-13)
+    one = dqnav.integrate(alg, p[0], b[0], th0[0], method="chunked", chunk=6)
+    _close(one.theta, ref.theta[0], 1e-13)
+
+
+def test_blocked_float32_and_vmap():
+    alg = ALGORITHMS[1]
+    p, b = _increments(alg, (4,), 21)
+    p32, b32 = p.astype(jnp.float32), b.astype(jnp.float32)
+    got = jax.jit(lambda p_, b_: dqnav.integrate(alg, p_, b_).theta)(p32, b32)
+    assert got.real.dtype == got.dual.dtype == jnp.float32
+    _close(got, dqnav.integrate(alg, p32, b32, block=None).theta, 1e-6)
+    _close(got, dqnav.integrate(alg, p, b).theta, 5e-5)
+    vm = jax.jit(jax.vmap(lambda p_, b_: dqnav.integrate(alg, p_, b_).theta))(p, b)
+    _close(vm, dqnav.integrate(alg, p, b).theta, 1e-14)
+
+
+def _loss(states, block, **kw):
+    def loss(C, p, b, real0, dual0, w):
+        alg = dqnav.bilinear(2, C, kw.get("history", 0))
+        traj = dqnav.integrate(
+            alg,
+            p,
+            b,
+            dqnav.DualQuaternion(real0, dual0),
+            states=states,
+            block=block,
+            **{k: v for k, v in kw.items() if k != "history"},
+        )
+        th = traj.theta
+        # Nonlinear in the attitude, weighted in the dual part: every state component counts.
+        return jnp.sum(jnp.sin(3.0 * th.real) * w[..., :4]) + jnp.sum(th.dual * w[..., 4:])
+
+    return loss
+
+
+@pytest.mark.parametrize(
+    "kw,which",
+    [
+        ({"history": 2}, ("all", "final")),
+        ({"history": 2, "method": "chunked", "chunk": 10}, ("all",)),
+    ],
+    ids=["scan", "chunked"],
+)
+def test_blocked_adjoint_equals_autodiff(kw, which):
+    """The custom_vjp (blocked discrete adjoint) against autodiff of the two-stage path.
+
+    Cotangents to all inputs — C, p, b, θ₀ (real and dual) — for all states and for the final
+    state only, with a remainder block (N = 37) and history rows shared by neighbouring blocks.
+    """
+    alg = HISTORY_CROSS
+    batch, N = (2,), 37
+    p, b = _increments(alg, batch, N, seed=3)
+    th0 = _theta0(batch)
+    rng = np.random.default_rng(4)
+    C = jnp.asarray(alg.C)
+    argnums = (0, 1, 2, 3, 4)
+    for states in which:
+        rows = N + 1 if states == "all" else 1
+        w = jnp.asarray(rng.normal(size=(*batch, rows, 8)))
+        args = (C, p, b, th0.real, th0.dual, w)
+        got = jax.jit(jax.grad(_loss(states, 16, **kw), argnums))(*args)
+        want = jax.jit(jax.grad(_loss(states, None, **kw), argnums))(*args)
+        for g, r in zip(got, want, strict=True):
+            scale = float(np.abs(np.asarray(r)).max())
+            assert scale > 0
+            np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-12 * scale)
+
+
+def test_blocked_adjoint_against_finite_differences():
+    """Independent of autodiff: central differences of the loss along random directions."""
+    alg = HISTORY_CROSS
+    batch, N = (2,), 19
+    p, b = _increments(alg, batch, N, seed=5)
+    th0 = _theta0(batch)
+    rng = np.random.default_rng(6)
+    w = jnp.asarray(rng.normal(size=(*batch, N + 1, 8)))
+    loss = _loss("all", 8, history=2)
+    args = [jnp.asarray(alg.C), p, b, th0.real, th0.dual]
+    grads = jax.jit(jax.grad(lambda *a: loss(*a, w), (0, 1, 2, 3, 4)))(*args)
+    f = jax.jit(lambda *a: loss(*a, w))
+    eps = 1e-6
+    for i, g in enumerate(grads):
+        d = jnp.asarray(rng.normal(size=args[i].shape))
+        plus = [a + eps * d if j == i else a for j, a in enumerate(args)]
+        minus = [a - eps * d if j == i else a for j, a in enumerate(args)]
+        fd = (f(*plus) - f(*minus)) / (2 * eps)
+        np.testing.assert_allclose(float(jnp.sum(g * d)), float(fd), rtol=1e-7)
+
+
+def test_blocked_gradient_float32_finite():
+    alg = ALGORITHMS[0]
+    p, b = _increments(alg, (2,), 20, dtype=np.float32)
+
+    def loss(C):
+        traj = dqnav.integrate(dqnav.bilinear(2, C), p, b)
+        return jnp.sum(traj.velocity_I**2)
+
+    g = jax.grad(loss)(alg.C.astype(jnp.float32))
+    assert g.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(g)))
+
+
+def test_blocked_gradient_memory_is_bounded():
+    """Final-state gradient: the adjoint keeps θ at block starts only, not N per-step arrays."""
+    alg = ALGORITHMS[0]
+    N = 20_000
+    p, b = _increments(alg, (4,), N)
+
+    def loss(C, block):
+        traj = dqnav.integrate(dqnav.bilinear(2, C), p, b, states="final", block=block)
+        return jnp.sum(traj.theta.dual**2)
+
+    def temp_bytes(block):
+        g = jax.jit(jax.grad(loss), static_argnums=1)
+        return g.lower(alg.C, block).compile().memory_analysis().temp_size_in_bytes
+
+    inputs = 2 * p.size * p.dtype.itemsize
+    blocked, two_stage = temp_bytes(16), temp_bytes(None)
+    # The cotangents of p and b (dropped here, but allocated in the loop carry) are the floor.
+    assert blocked < 1.6 * inputs
+    assert blocked < 0.5 * two_stage
+
+
+def test_forward_mode_needs_block_none():
+    alg = ALGORITHMS[0]
+    p, b = _increments(alg, (), 6)
+    tangent = jnp.ones_like(p)
+
+    def f(p_, block):
+        return dqnav.integrate(alg, p_, b, block=block).theta.dual
+
+    with pytest.raises(TypeError, match="custom_vjp"):
+        jax.jvp(lambda p_: f(p_, 16), (p,), (tangent,))
+    _, t = jax.jvp(lambda p_: f(p_, None), (p,), (tangent,))
+    eps = 1e-6
+    fd = (f(p + eps * tangent, None) - f(p - eps * tangent, None)) / (2 * eps)
+    np.testing.assert_allclose(np.asarray(t), np.asarray(fd), rtol=1e-6, atol=1e-9)
+
+
+def test_block_validation():
+    alg = ALGORITHMS[0]
+    p, b = _increments(alg, (), 5)
+    for bad in (0, -3, 1.5, True, "16"):
+        with pytest.raises(ValueError, match="block must be"):
+            dqnav.integrate(alg, p, b, block=bad)
+
+
+def test_one_scan_checkpoint_padding_with_history_cross():
+    """Regression: one_scan's checkpoint padding used to move θ_N when two past rows cross."""
+    alg = HISTORY_CROSS
+    p, b = _increments(alg, (3,), 37, seed=7)
+    ref = dqnav.integrate(alg, p, b, block=None).final
+    for kw in ({"states": "final"}, {}):
+        got = dqnav.integrate(alg, p, b, one_scan=True, checkpoint_every=10, **kw).final
+        _close(got, ref, 1e-14)
