@@ -405,18 +405,18 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, starts=
         )
 
     def scan_body(carry, i):
-        new = run(*carry, i * T, T)
+        new = run(*carry, g.rem + i * T, T)
         return new, (jnp.stack(carry[0]) if starts else None)
 
-    kept = [jnp.stack(theta)[None]]
+    # The short block (N mod block steps) runs first, on the freshly made output, so that no
+    # dynamic update of the loop's output follows the loop.
+    kept = []
+    if g.rem:
+        kept.append(jnp.stack(theta)[None])
+        theta, outs = run(theta, outs, 0, g.rem)
     if g.nb:
         (theta, outs), st = jax.lax.scan(scan_body, (theta, outs), jnp.arange(g.nb))
-        if starts:
-            kept = [st]
-    if g.rem:
-        if starts:
-            kept.append(jnp.stack(theta)[None])
-        theta, outs = run(theta, outs, g.nb * T, g.rem)
+        kept.append(st)
     if final:
         result = tuple(t.reshape(g.S) for t in theta)
     else:
@@ -429,7 +429,8 @@ def blocked_bilinear(algorithm, p, b, theta0, renormalize: bool, block: int, fin
     """The whole step, ``block`` steps at a time, on (trajectory, step)-major increments.
 
     The default kernel of :func:`dqnav.integrate` for a :class:`~dqnav.Bilinear` algorithm.
-    One ``lax.scan`` runs over blocks of ``block`` steps; each iteration reads the
+    One ``lax.scan`` runs over blocks of ``block`` steps (after one short block of
+    N mod ``block`` steps, if any); each iteration reads the
     ``block k + history`` increment rows of every trajectory with one dynamic slice of the
     user's (..., n, 3) arrays, transposes that small slab (it stays in cache) to put the
     batch axis last, computes Φ, its transference and ϑ = exp_dual(Φ) vectorised over
@@ -448,8 +449,9 @@ def blocked_bilinear(algorithm, p, b, theta0, renormalize: bool, block: int, fin
     (N / block) × batch × 8) and the backward pass recomputes each block's states from its
     start. It runs over the blocks in reverse, recomputes each block's factors, pulls the
     cotangent back through the steps with the ``jax.vjp`` of one step, then through the
-    factors with the ``jax.vjp`` of the block's factor map (to C, p and b). Forward mode (``jax.jvp``) is not
-    defined for a ``custom_vjp``; ``integrate(..., block=None)`` supports both modes.
+    factors with the ``jax.vjp`` of the block's factor map (to C, p and b). Forward mode
+    (``jax.jvp``) is not defined for a ``custom_vjp``; ``integrate(..., block=None)``
+    supports both modes.
 
     p, b: (..., history + N k, 3); theta0: 8-tuple of (...) arrays. Returns (real, dual) of
     shape (..., N + 1, 4), or with ``final`` θ_N as an 8-tuple of (...) arrays.
@@ -522,18 +524,19 @@ def _blocked_bwd(renormalize, block, final, res, ct):
 
     galg = jax.tree_util.tree_map(jnp.zeros_like, algorithm)
     carry = (gtheta, galg, jnp.zeros_like(p2), jnp.zeros_like(b2))
-    if final:
+    if final:  # saved: θ at the start of the short block (if any), then of each full block
         start = lambda i: tuple(saved[i, j] for j in range(8))  # noqa: E731
     else:
         start = lambda i: None  # noqa: E731
-    if g.rem:
-        carry = back(carry, g.nb * T, g.rem, start(-1))
+    first = 1 if g.rem else 0
     if g.nb:
 
         def scan_body(c, i):
-            return back(c, i * T, T, start(i)), None
+            return back(c, g.rem + i * T, T, start(first + i)), None
 
         carry, _ = jax.lax.scan(scan_body, carry, jnp.arange(g.nb), reverse=True)
+    if g.rem:
+        carry = back(carry, 0, g.rem, start(0))
     gth, galg, gp, gb = carry
     if gout is not None:
         gth = tuple(u + gout[j // 4][:, 0, j % 4] for j, u in enumerate(gth))
@@ -549,27 +552,24 @@ def chunked_bilinear(
 ):
     """One long run as many short ones: :func:`blocked_bilinear` over chunks, then a fix-up.
 
-    The N steps of each trajectory are cut into ⌈N / chunk⌉ chunks (the last one padded
-    with zero increments; the states past step N are dropped); every chunk, with the
-    ``history`` rows before it, becomes one trajectory of a batch integrated from the
-    identity by :func:`blocked_bilinear`. A short scan over the chunks' end states gives each
-    chunk's starting state, and one vectorised product θ_start ∘ (local state) fixes up the
-    states, as in :func:`chain_chunked`.
+    The first M = ⌊N / chunk⌋ · chunk steps of each trajectory are cut into chunks of
+    ``chunk`` steps; every chunk, with the ``history`` rows before it, becomes one trajectory
+    of a batch integrated from the identity by :func:`blocked_bilinear`. A short scan over the
+    chunks' end states gives each chunk's starting state, and one vectorised product
+    θ_start ∘ (local state) fixes up the states, as in :func:`chain_chunked`. The last
+    N − M < ``chunk`` steps run as one short blocked integration from θ_M. (Padding the input
+    to whole chunks instead made XLA:CPU fuse the padding into the kernel's slicing: 2× slower.)
     """
     k, h = algorithm.k, algorithm.history
     S = p.shape[:-2]
-    n = p.shape[-2]
-    N = (n - h) // k
+    N = (p.shape[-2] - h) // k
     L = max(1, min(int(chunk), N))
-    nc = -(-N // L)
-    pad = nc * L - N
+    nc = N // L
+    M = nc * L
     dtype = p.dtype
 
     def chunks(x):  # (..., n, 3) → (..., nc, h + L k, 3)
-        body = x[..., h:, :]
-        if pad:
-            body = jnp.concatenate([body, jnp.zeros((*S, pad * k, 3), dtype)], axis=-2)
-        body = body.reshape(*S, nc, L * k, 3)
+        body = x[..., h : h + M * k, :].reshape(*S, nc, L * k, 3)
         if h:
             hist = jnp.concatenate([x[..., None, :h, :], body[..., :-1, L * k - h :, :]], axis=-3)
             body = jnp.concatenate([hist, body], axis=-2)
@@ -586,27 +586,23 @@ def chunked_bilinear(
             new = normalize(new)
         return new, theta
 
-    thetaN, starts = jax.lax.scan(carry_body, tuple(theta0), totals)
+    theta_m, starts = jax.lax.scan(carry_body, tuple(theta0), totals)
+    tail = None
+    if M < N:
+        rows = slice(M * k, None)
+        tail = blocked_bilinear(
+            algorithm, p[..., rows, :], b[..., rows, :], theta_m, renormalize, block, final
+        )
     if final:
-        if not pad:
-            return thetaN
-        # The padded steps of the last chunk are not the identity when two history rows form
-        # a cross product: θ_N is the last chunk's start times its local state after step N.
-        last = N - (nc - 1) * L
-        theta = dqmul(tuple(s[-1] for s in starts), tuple(s[..., -1, last] for s in local))
-        return normalize(theta) if renormalize else theta
+        return theta_m if tail is None else tail
     starts = tuple(jnp.moveaxis(s, 0, -1)[..., None] for s in starts)  # (..., nc, 1)
     states = dqmul(starts, tuple(s[..., 1:] for s in local))  # (..., nc, L)
     if renormalize:
         states = normalize(states)
-    states = tuple(s.reshape(*S, nc * L)[..., :N] for s in states)
-    return tuple(
-        jnp.concatenate(
-            [
-                jnp.stack(theta0[4 * j : 4 * j + 4], -1)[..., None, :],
-                jnp.stack(states[4 * j : 4 * j + 4], -1),
-            ],
-            axis=-2,
-        )
-        for j in range(2)
-    )
+    parts = []
+    for j in range(2):
+        head = jnp.stack(theta0[4 * j : 4 * j + 4], -1)[..., None, :]
+        main = jnp.stack(states[4 * j : 4 * j + 4], -1).reshape(*S, M, 4)
+        rest = [] if tail is None else [tail[j][..., 1:, :]]
+        parts.append(jnp.concatenate([head, main, *rest], axis=-2))
+    return tuple(parts)

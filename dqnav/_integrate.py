@@ -228,8 +228,8 @@ def integrate(
             :class:`DualQuaternion` products; both give the same result to rounding.
         unroll: steps per loop iteration of the sequential scans (fused path only; default
             1, measured fastest on XLA:CPU).
-        chunk: steps per chunk for ``method="chunked"`` (default ⌈N / 512⌉ on the blocked
-            path, about √(16 N) otherwise).
+        chunk: steps per chunk for ``method="chunked"`` (default about N / 512, a divisor
+            of N where one is near, on the blocked path; about √(16 N) otherwise).
         states: ``"all"`` (default) returns θ_0 … θ_N; ``"final"`` returns θ_N only, as a
             :class:`Trajectory` of batch shape (..., 1) whose ``.final`` equals that of the
             full result. It skips writing and transposing the (..., N + 1) output, which is
@@ -330,10 +330,7 @@ def _integrate_fused(
     N = (p.shape[-2] - algorithm.history) // algorithm.k
     if chunk is None:
         if block is not None and type(algorithm) is Bilinear:
-            # The blocked kernel vectorises over (batch × chunks): about 512 chunks keep its
-            # vectors wide (measured best of 128 … 2048 on XLA:CPU); the sequential pass over
-            # the chunk totals stays short.
-            chunk = max(1, -(-N // 512))
+            chunk = _default_chunk(N)
         else:
             chunk = max(1, int(round((16 * N) ** 0.5)))
     options = (
@@ -351,6 +348,22 @@ def _integrate_fused(
         # A pytree of arrays (e.g. Bilinear): compiled once per shape, also when called eagerly.
         return _fused_core_jit(algorithm, p, b, theta0, options)
     return _fused_core(algorithm, p, b, theta0, options)
+
+
+def _default_chunk(N: int) -> int:
+    """Steps per chunk for the blocked ``method="chunked"``: about N / 512, dividing N if it can.
+
+    The blocked kernel vectorises over (batch × chunks): a few hundred chunks keep its vectors
+    wide, and the sequential pass over the chunk totals stays short. A chunk length that
+    divides N lets the chunks be a reshape of the increments; otherwise the last N mod chunk
+    steps are integrated separately from a slice, which XLA:CPU runs about 1.5× slower.
+    """
+    target = max(1, -(-N // 512))
+    for d in range(0, target // 2 + 1):  # the nearest divisor within a factor of about 2
+        for L in (target - d, target + d):
+            if 1 <= L <= N and N % L == 0:
+                return L
+    return target
 
 
 def _fused_core(algorithm, p, b, theta0, options):

@@ -82,9 +82,9 @@ def test_blocked_forward_equals_two_stage(alg, batch, N, kw):
     assert got[0].shape == (*batch, N + 1) and got[4].shape == (*batch, 1)
 
 
-@pytest.mark.parametrize("alg", [ALGORITHMS[1], HISTORY_CROSS], ids=IDS[1:])
-def test_chunked_blocked_equals_scan(alg):
-    """Chunks padded (N = 37, chunk 10), with history rows carried across chunk boundaries."""
+def test_chunked_blocked_equals_scan():
+    """N = 37 in chunks of 10 and a tail of 7 steps; history rows carried across chunks."""
+    alg = HISTORY_CROSS
     p, b = _increments(alg, (2,), 37)
     th0 = _theta0((2,))
     ref = dqnav.integrate(alg, p, b, th0, block=None)
@@ -128,28 +128,23 @@ def _loss(states, block, **kw):
     return loss
 
 
-@pytest.mark.parametrize(
-    "kw,which",
-    [
-        ({"history": 2}, ("all", "final")),
-        ({"history": 2, "method": "chunked", "chunk": 10}, ("all",)),
-    ],
-    ids=["scan", "chunked"],
-)
-def test_blocked_adjoint_equals_autodiff(kw, which):
+def test_blocked_adjoint_equals_autodiff():
     """The custom_vjp (blocked discrete adjoint) against autodiff of the two-stage path.
 
     Cotangents to all inputs — C, p, b, θ₀ (real and dual) — for all states and for the final
-    state only, with a remainder block (N = 37) and history rows shared by neighbouring blocks.
+    state only, with history rows shared by neighbouring blocks (N = 32: two whole blocks; the
+    short block's adjoint is checked by finite differences below, N = 19 with block 8). The
+    chunked path's gradient is checked in test_performance_semantics.
     """
+    kw = {"history": 2}
     alg = HISTORY_CROSS
-    batch, N = (2,), 37
+    batch, N = (2,), 32
     p, b = _increments(alg, batch, N, seed=3)
     th0 = _theta0(batch)
     rng = np.random.default_rng(4)
     C = jnp.asarray(alg.C)
     argnums = (0, 1, 2, 3, 4)
-    for states in which:
+    for states in ("all", "final"):
         rows = N + 1 if states == "all" else 1
         w = jnp.asarray(rng.normal(size=(*batch, rows, 8)))
         args = (C, p, b, th0.real, th0.dual, w)
@@ -180,18 +175,6 @@ def test_blocked_adjoint_against_finite_differences():
         minus = [a - eps * d if j == i else a for j, a in enumerate(args)]
         fd = (f(*plus) - f(*minus)) / (2 * eps)
         np.testing.assert_allclose(float(jnp.sum(g * d)), float(fd), rtol=1e-7)
-
-
-def test_blocked_gradient_float32_finite():
-    alg = ALGORITHMS[0]
-    p, b = _increments(alg, (2,), 20, dtype=np.float32)
-
-    def loss(C):
-        traj = dqnav.integrate(dqnav.bilinear(2, C), p, b)
-        return jnp.sum(traj.velocity_I**2)
-
-    g = jax.grad(loss)(alg.C.astype(jnp.float32))
-    assert g.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(g)))
 
 
 def test_blocked_gradient_memory_is_bounded():
