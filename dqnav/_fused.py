@@ -397,10 +397,15 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, starts=
         return theta, outs
 
     theta = tuple(jnp.reshape(t, (Bt,)).astype(dtype) for t in theta0)
+    # Opaque to constant folding: with θ₀ = identity (a constant) XLA would otherwise fold the
+    # whole initial output buffer at compile time (seconds for 10⁷ states).
+    theta = jax.lax.optimization_barrier(theta)
     outs = ()
     if not final:
         outs = tuple(
-            jnp.zeros((Bt, N + 1, 4), dtype).at[:, 0, :].set(jnp.stack(part, axis=-1))
+            jax.lax.dynamic_update_slice(
+                jnp.zeros((Bt, N + 1, 4), dtype), jnp.stack(part, axis=-1)[:, None, :], (0, 0, 0)
+            )
             for part in (theta[:4], theta[4:])
         )
 
@@ -545,6 +550,47 @@ def _blocked_bwd(renormalize, block, final, res, ct):
 
 
 blocked_bilinear.defvjp(_blocked_fwd, _blocked_bwd)
+
+
+# Trajectories per batch tile of the blocked kernel: a block's working set (slabs, factors,
+# states) is then a few hundred kB and stays in a core's L2; 10 000 trajectories at once
+# spilled to L3 and ran 2.6× slower per step on XLA:CPU.
+_TILE = 1024
+
+
+def blocked_bilinear_tiled(algorithm, p, b, theta0, renormalize, block, final, tile=_TILE):
+    """:func:`blocked_bilinear` over tiles of at most ``tile`` trajectories, one after another.
+
+    The batch (flattened) is cut into equal tiles run by ``lax.map``; a batch that no tile
+    size near ``tile`` divides leaves a last partial tile, run separately and concatenated.
+    """
+    S, n = p.shape[:-2], p.shape[-2]
+    Bt = math.prod(S)
+    if Bt <= tile:
+        return blocked_bilinear(algorithm, p, b, theta0, renormalize, block, final)
+    nt = -(-Bt // tile)
+    size = -(-Bt // nt)
+    while Bt % size and size > (Bt // nt) // 2 + 1:  # prefer a size that divides the batch
+        size -= 1
+    if Bt % size:
+        size = -(-Bt // nt)
+    main = (Bt // size) * size
+    p2, b2 = p.reshape(Bt, n, 3), b.reshape(Bt, n, 3)
+    t2 = tuple(jnp.reshape(t, (Bt,)) for t in theta0)
+
+    def run(x):
+        pp, bb, tt = x
+        return blocked_bilinear(algorithm, pp, bb, tt, renormalize, block, final)
+
+    def tiles(x):
+        return x[:main].reshape(main // size, size, *x.shape[1:])
+
+    out = jax.lax.map(run, (tiles(p2), tiles(b2), tuple(tiles(t) for t in t2)))
+    out = tuple(o.reshape(main, *o.shape[2:]) for o in out)
+    if main < Bt:
+        rest = run((p2[main:], b2[main:], tuple(t[main:] for t in t2)))
+        out = tuple(jnp.concatenate([o, r]) for o, r in zip(out, rest, strict=True))
+    return tuple(o.reshape(*S, *o.shape[1:]) for o in out)
 
 
 def chunked_bilinear(

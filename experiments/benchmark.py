@@ -582,6 +582,10 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
         ("dqnav integrate, batched call", lambda p, b: dqnav.integrate(alg, p, b).theta),
         ("dqnav integrate, vmap", jax.vmap(lambda p, b: dqnav.integrate(alg, p, b).theta)),
         (
+            "dqnav integrate block=None (two-stage path)",
+            lambda p, b: dqnav.integrate(alg, p, b, block=None).theta,
+        ),
+        (
             "dqnav integrate one_scan=True (whole step in one scan)",
             lambda p, b: dqnav.integrate(alg, p, b, one_scan=True).theta,
         ),
