@@ -86,8 +86,21 @@ def integrate_sharded(
 
 @functools.partial(jax.jit, static_argnames=("sharding", "options"))
 def _run(algorithm, p, b, theta0, sharding, options):
-    constrain = functools.partial(jax.lax.with_sharding_constraint, shardings=sharding)
-    p, b = constrain(p), constrain(b)
-    theta0 = jax.tree_util.tree_map(constrain, theta0)
-    traj = integrate(algorithm, p, b, theta0, **dict(options))
-    return jax.tree_util.tree_map(constrain, traj)
+    # shard_map: each device integrates its own share with the single-device program (the
+    # blocked kernel's loops over batch tiles cannot be partitioned by XLA's SPMD pass, which
+    # would gather the batch onto one device).
+    spec = sharding.spec
+
+    def local(alg, p_, b_, th):
+        return integrate(alg, p_, b_, th, **dict(options))
+
+    # check_vma=False: constants made inside the kernels (identity states, zero cotangents)
+    # carry no varying-axis type, which the replication check would reject in scan carries.
+    f = jax.shard_map(
+        local,
+        mesh=sharding.mesh,
+        in_specs=(P(), spec, spec, spec),
+        out_specs=spec,
+        check_vma=False,
+    )
+    return f(algorithm, p, b, theta0)
