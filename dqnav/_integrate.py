@@ -235,23 +235,25 @@ def integrate(
             full result. It skips writing and transposing the (..., N + 1) output, which is
             most of the memory traffic when only the end state is evaluated.
 
+        one_scan: with ``fused=True``, ``method="scan"`` and a :class:`~dqnav.Bilinear`
+            algorithm, run the whole step (Φ, ϑ and the product) inside one ``lax.scan`` on
+            step-major slabs of the increments (:func:`dqnav._fused.scan_bilinear`) instead
+            of the blocked kernel. Derivatives are those of the two-stage path. Ignored
+            otherwise.
+        block: steps per iteration of the blocked kernel (:func:`dqnav._fused.blocked_bilinear`),
+            the default path for a :class:`~dqnav.Bilinear` algorithm with ``method="scan"``
+            or ``"chunked"``: each iteration slices ``block`` steps of every trajectory's
+            increments, computes their factors in cache and runs the chain over them, writing
+            states straight into the (..., N + 1, 4) output. Reverse-mode derivatives
+            (``jax.grad``, ``jax.vjp``) come from its blocked discrete adjoint (a
+            ``custom_vjp``, memory bounded without ``checkpoint_every``); forward mode
+            (``jax.jvp``, ``jax.jacfwd``) is not defined there. ``block=None`` selects the
+            two-stage path (all factors first, then the chain), equal to rounding and
+            differentiable in both modes.
+
     Returns:
         A :class:`Trajectory` with states of batch shape (..., N + 1), or (..., 1) with
         ``states="final"``.
-
-        one_scan: with ``fused=True``, ``method="scan"`` and a :class:`~dqnav.Bilinear`
-            algorithm, run the whole step (Φ, ϑ and the product) inside one ``lax.scan`` on
-            step-major slabs of the increments (:func:`dqnav._fused.scan_bilinear`): no
-            per-step array of factors is stored. Faster when the CPU cores are busy; slower
-            when XLA can spread the vectorised per-step map over idle cores. Derivatives are
-            those of the default path. Ignored otherwise.
-        block: steps per iteration of the blocked kernel (:func:`dqnav._fused.blocked_bilinear`),
-            the default forward path for a :class:`~dqnav.Bilinear` algorithm with
-            ``method="scan"`` or ``"chunked"``: each iteration slices ``block`` steps of every
-            trajectory's increments, computes their factors in cache and runs the chain over
-            them, writing states straight into the (..., N + 1, 4) output. Equal to rounding
-            to ``block=None``, which selects the two-stage path (all factors first, then the
-            chain). Derivatives always come from the two-stage path (a ``custom_jvp``).
     """
     p, b = _check_increments(p, b)
     _steps(algorithm, p.shape[-2])
