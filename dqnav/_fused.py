@@ -600,7 +600,7 @@ def chunked_bilinear(
 
     The first M = ⌊N / chunk⌋ · chunk steps of each trajectory are cut into chunks of
     ``chunk`` steps; every chunk, with the ``history`` rows before it, becomes one trajectory
-    of a batch integrated from the identity by :func:`blocked_bilinear`. A short scan over the
+    of a batch integrated from the identity by :func:`blocked_bilinear_tiled`. A short scan over the
     chunks' end states gives each chunk's starting state, and one vectorised product
     θ_start ∘ (local state) fixes up the states, as in :func:`chain_chunked`. The last
     N − M < ``chunk`` steps run as one short blocked integration from θ_M. (Padding the input
@@ -622,7 +622,9 @@ def chunked_bilinear(
         return body
 
     ident = _identity8((*S, nc), dtype)
-    local = blocked_bilinear(algorithm, chunks(p), chunks(b), ident, renormalize, block, False)
+    local = blocked_bilinear_tiled(
+        algorithm, chunks(p), chunks(b), ident, renormalize, block, False
+    )
     local = tuple(part[..., i] for part in local for i in range(4))  # 8 × (..., nc, L + 1)
     totals = tuple(jnp.moveaxis(s[..., -1], -1, 0) for s in local)  # 8 × (nc, ...)
 
@@ -636,7 +638,7 @@ def chunked_bilinear(
     tail = None
     if M < N:
         rows = slice(M * k, None)
-        tail = blocked_bilinear(
+        tail = blocked_bilinear_tiled(
             algorithm, p[..., rows, :], b[..., rows, :], theta_m, renormalize, block, final
         )
     if final:
