@@ -139,6 +139,24 @@ def normalize(x):
     return (*r, *(u - t * v for u, v in zip(d, r, strict=True)))
 
 
+def _identity8(shape, dtype):
+    return tuple(jnp.full(shape, e, dtype) for e in (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+
+def _step(theta, f, renormalize: bool):
+    """One update θ ∘ ϑ (2.8)–(2.9), renormalised if asked: the body of every chain here."""
+    new = dqmul(theta, f)
+    return normalize(new) if renormalize else new
+
+
+def _chunk_starts(theta0, totals, renormalize: bool):
+    """θ before each chunk, from θ₀ and the chunks' local end states (8 × (chunks, ...)).
+
+    Returns (θ after the last chunk, the starts as 8 × (chunks, ...)).
+    """
+    return jax.lax.scan(lambda th, t: (_step(th, t, renormalize), th), tuple(theta0), totals)
+
+
 def chain_scan(
     theta0, factors, renormalize: bool, checkpoint_every, unroll: int = 1, final: bool = False
 ):
@@ -148,9 +166,7 @@ def chain_scan(
     """
 
     def body(theta, f):
-        new = dqmul(theta, f)
-        if renormalize:
-            new = normalize(new)
+        new = _step(theta, f, renormalize)
         return new, (None if final else new)
 
     body = jax.checkpoint(body)
@@ -182,8 +198,7 @@ def chain_scan(
 
 
 def _left(theta0, prefix, renormalize: bool):
-    states = dqmul(tuple(t[None] for t in theta0), prefix)
-    return normalize(states) if renormalize else states
+    return _step(tuple(t[None] for t in theta0), prefix, renormalize)
 
 
 def chain_associative(theta0, factors, renormalize: bool):
@@ -221,20 +236,11 @@ def chain_chunked(theta0, factors, renormalize: bool, chunk: int, unroll: int = 
         )
         for f, e in zip(factors, ident, strict=True)
     )
-    start = tuple(jnp.full(f.shape[1:], e, f.dtype) for f, e in zip(fs, ident, strict=True))
+    start = _identity8(fs[0].shape[1:], fs[0].dtype)
     local = chain_scan(start, fs, renormalize, None, unroll)  # (L, blocks, ...)
     totals = tuple(s[-1] for s in local)  # (blocks, ...)
-
-    def carry_body(theta, t):
-        new = dqmul(theta, t)
-        if renormalize:
-            new = normalize(new)
-        return new, theta
-
-    _, starts = jax.lax.scan(carry_body, theta0, totals)  # state before each chunk
-    states = dqmul(tuple(s[None] for s in starts), local)  # (L, blocks, ...)
-    if renormalize:
-        states = normalize(states)
+    _, starts = _chunk_starts(theta0, totals, renormalize)  # state before each chunk
+    states = _step(tuple(s[None] for s in starts), local, renormalize)  # (L, blocks, ...)
     return tuple(jnp.swapaxes(s, 0, 1).reshape(blocks * L, *s.shape[2:])[:N] for s in states)
 
 
@@ -287,9 +293,7 @@ def scan_bilinear(
         px, bx = x[:2]
         P = (*hp, *(tuple(px[3 * r + j] for j in range(3)) for r in range(k)))
         Bv = (*hb, *(tuple(bx[3 * r + j] for j in range(3)) for r in range(k)))
-        new = dqmul(theta, exp_dual(*_bilinear_phi(D, k, h, P, Bv)))
-        if renormalize:
-            new = normalize(new)
+        new = _step(theta, exp_dual(*_bilinear_phi(D, k, h, P, Bv)), renormalize)
         if len(x) == 3:  # padding steps (beyond N) leave θ unchanged
             new = tuple(jnp.where(x[2], u, t) for u, t in zip(new, theta, strict=True))
         return (new, (P[k:], Bv[k:])), (None if final else new)
@@ -323,10 +327,6 @@ def scan_bilinear(
     if final:
         return thetaN
     return tuple(s.reshape(blocks * K, *s.shape[2:])[:N] for s in states)
-
-
-def _identity8(shape, dtype):
-    return tuple(jnp.full(shape, e, dtype) for e in (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
 
 
 class _Blocks:
@@ -363,8 +363,7 @@ class _Blocks:
         return exp_dual(*_bilinear_phi(C - C.T, k, h, rows(xp), rows(xb)))
 
     def step(self, theta, f):
-        new = dqmul(theta, f)
-        return normalize(new) if self.renormalize else new
+        return _step(theta, f, self.renormalize)
 
     def chain(self, theta, factors, write: bool):
         """θ over the block; with ``write`` also the states stacked (steps, 4, Bt) twice."""
@@ -627,14 +626,7 @@ def chunked_bilinear(
     )
     local = tuple(part[..., i] for part in local for i in range(4))  # 8 × (..., nc, L + 1)
     totals = tuple(jnp.moveaxis(s[..., -1], -1, 0) for s in local)  # 8 × (nc, ...)
-
-    def carry_body(theta, t):
-        new = dqmul(theta, t)
-        if renormalize:
-            new = normalize(new)
-        return new, theta
-
-    theta_m, starts = jax.lax.scan(carry_body, tuple(theta0), totals)
+    theta_m, starts = _chunk_starts(theta0, totals, renormalize)
     tail = None
     if M < N:
         rows = slice(M * k, None)
@@ -644,9 +636,7 @@ def chunked_bilinear(
     if final:
         return theta_m if tail is None else tail
     starts = tuple(jnp.moveaxis(s, 0, -1)[..., None] for s in starts)  # (..., nc, 1)
-    states = dqmul(starts, tuple(s[..., 1:] for s in local))  # (..., nc, L)
-    if renormalize:
-        states = normalize(states)
+    states = _step(starts, tuple(s[..., 1:] for s in local), renormalize)  # (..., nc, L)
     parts = []
     for j in range(2):
         head = jnp.stack(theta0[4 * j : 4 * j + 4], -1)[..., None, :]

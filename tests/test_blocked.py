@@ -109,17 +109,13 @@ def test_blocked_float32_and_vmap():
     _close(vm, dqnav.integrate(alg, p, b).theta, 1e-14)
 
 
-def _loss(states, block, **kw):
+def _loss(states, block):
+    """A loss of the HISTORY_CROSS structure's trajectory, as a function of all its inputs."""
+
     def loss(C, p, b, real0, dual0, w):
-        alg = dqnav.bilinear(2, C, kw.get("history", 0))
+        alg = dqnav.bilinear(HISTORY_CROSS.k, C, HISTORY_CROSS.history)
         traj = dqnav.integrate(
-            alg,
-            p,
-            b,
-            dqnav.DualQuaternion(real0, dual0),
-            states=states,
-            block=block,
-            **{k: v for k, v in kw.items() if k != "history"},
+            alg, p, b, dqnav.DualQuaternion(real0, dual0), states=states, block=block
         )
         th = traj.theta
         # Nonlinear in the attitude, weighted in the dual part: every state component counts.
@@ -136,7 +132,6 @@ def test_blocked_adjoint_equals_autodiff():
     short block's adjoint is checked by finite differences below, N = 19 with block 8). The
     chunked path's gradient is checked in test_performance_semantics.
     """
-    kw = {"history": 2}
     alg = HISTORY_CROSS
     batch, N = (2,), 32
     p, b = _increments(alg, batch, N, seed=3)
@@ -148,8 +143,8 @@ def test_blocked_adjoint_equals_autodiff():
         rows = N + 1 if states == "all" else 1
         w = jnp.asarray(rng.normal(size=(*batch, rows, 8)))
         args = (C, p, b, th0.real, th0.dual, w)
-        got = jax.jit(jax.grad(_loss(states, 16, **kw), argnums))(*args)
-        want = jax.jit(jax.grad(_loss(states, None, **kw), argnums))(*args)
+        got = jax.jit(jax.grad(_loss(states, 16), argnums))(*args)
+        want = jax.jit(jax.grad(_loss(states, None), argnums))(*args)
         for g, r in zip(got, want, strict=True):
             scale = float(np.abs(np.asarray(r)).max())
             assert scale > 0
@@ -164,7 +159,7 @@ def test_blocked_adjoint_against_finite_differences():
     th0 = _theta0(batch)
     rng = np.random.default_rng(6)
     w = jnp.asarray(rng.normal(size=(*batch, N + 1, 8)))
-    loss = _loss("all", 8, history=2)
+    loss = _loss("all", 8)
     args = [jnp.asarray(alg.C), p, b, th0.real, th0.dual]
     grads = jax.jit(jax.grad(lambda *a: loss(*a, w), (0, 1, 2, 3, 4)))(*args)
     f = jax.jit(lambda *a: loss(*a, w))
