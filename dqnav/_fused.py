@@ -139,6 +139,19 @@ def normalize(x):
     return (*r, *(u - t * v for u, v in zip(d, r, strict=True)))
 
 
+def _materialize(xs):
+    """xs computed once into memory, not recomputed inside every consumer (exact: x / 1).
+
+    XLA:CPU fuses a cheap elementwise producer (a transpose, a sum of products) into each of
+    its consumers and recomputes it there; a division counts as expensive and is not
+    duplicated. Dividing by a 1 that XLA cannot see at compile time (behind an optimization
+    barrier) is exact and keeps the producer in one fusion, materialised once.
+    """
+    xs = tuple(xs)
+    one = jax.lax.optimization_barrier(jnp.ones((), xs[0].dtype))
+    return tuple(x / one for x in xs)
+
+
 def _identity8(shape, dtype):
     return tuple(jnp.full(shape, e, dtype) for e in (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
 
@@ -466,13 +479,55 @@ def blocked_bilinear(algorithm, p, b, theta0, renormalize: bool, block: int, fin
 def _blocked_fwd(algorithm, p, b, theta0, renormalize, block, final):
     if final:  # keep θ at the block starts; the backward pass recomputes the states
         result, starts = _blocked_forward(algorithm, p, b, theta0, renormalize, block, True, True)
-        return result, (algorithm, p, b, starts)
+        return result, (algorithm, p, b, (starts, result, theta0))
     result = _blocked_forward(algorithm, p, b, theta0, renormalize, block, False)
-    return result, (algorithm, p, b, result)  # the states are the output: nothing to recompute
+    # The states are the output: nothing to recompute.
+    return result, (algorithm, p, b, (result, None, theta0))
+
+
+def _swap(x):
+    """(Λ + sM) ↦ (M + sΛ) on an 8-tuple."""
+    return (*x[4:], *x[:4])
+
+
+def _conj(x):
+    """Quaternion conjugate of both parts: Λ̄ + s M̄."""
+    return (x[0], -x[1], -x[2], -x[3], x[4], -x[5], -x[6], -x[7])
+
+
+def _right_adjoint(f, lam):
+    """Rᵀ(ϑ) λ: the transpose (8 × 8, Euclidean) of x ↦ x ∘ ϑ, applied to λ.
+
+    ⟨x∘q, y⟩ = ⟨x, y∘q̄⟩ for quaternions gives (λ_r q̄_r + λ_d q̄_d) + s λ_d q̄_r, which is
+    swap(swap(λ) ∘ ϑ̄) with ϑ̄ the conjugate of both parts.
+    """
+    return _swap(dqmul(_swap(lam), _conj(f)))
+
+
+def _left_adjoint(x, lam):
+    """Lᵀ(x) λ: the transpose of y ↦ x ∘ y, i.e. (x̄_r λ_r + x̄_d λ_d) + s x̄_r λ_d."""
+    return _swap(dqmul(_conj(x), _swap(lam)))
+
+
+def _normalize_vjp(x, ct):
+    """Cotangent of x from that of normalize(x)."""
+    return jax.vjp(normalize, tuple(x))[1](tuple(ct))[0]
 
 
 def _blocked_bwd(renormalize, block, final, res, ct):
-    algorithm, p, b, saved = res
+    """Adjoint of the chain θ_i = N(θ_{i−1} ∘ ϑ_i), blocked like the forward pass.
+
+    Renormalisation N divides by the dual norm, a dual scalar, and dual scalars commute with
+    every product, so θ_i = N(Π_i) with Π_i = N(θ₀) ∘ ϑ_1 ∘ … ∘ ϑ_i unnormalised (exactly in
+    real arithmetic). The adjoint of that composition needs N only where a state leaves the
+    chain: each state's cotangent is pulled back through N at θ_i, vectorised over a block,
+    and the sequential reverse recurrence is linear, one product per step:
+    μ_{i−1} = ĝ_{i−1} + Rᵀ(ϑ_i) μ_i; the factors' cotangents Lᵀ(θ_{i−1}) μ_i are vectorised
+    again. Π_i is unit to rounding, so μ is evaluated at the stored (normalised) states;
+    gradients equal those of the step-by-step discrete adjoint to rounding. Without
+    renormalisation it is the exact discrete adjoint.
+    """
+    algorithm, p, b, (saved, theta_n, theta0) = res
     g = _Blocks(algorithm, p, block, renormalize)
     p2, b2 = g.flat(p), g.flat(b)
     Bt, T = g.Bt, g.T
@@ -481,8 +536,13 @@ def _blocked_bwd(renormalize, block, final, res, ct):
     def flat_states(pair):
         return tuple(c.reshape(Bt, g.N + 1, 4).astype(dtype) for c in pair)
 
+    def flat(x):
+        return tuple(jnp.reshape(c, (Bt,)).astype(dtype) for c in x)
+
     if final:
-        gtheta = tuple(jnp.reshape(c, (Bt,)).astype(dtype) for c in ct)
+        gtheta = flat(ct)
+        if renormalize:
+            gtheta = _normalize_vjp(flat(theta_n), gtheta)
         gout = None
     else:
         gout = flat_states(ct)
@@ -495,7 +555,7 @@ def _blocked_bwd(renormalize, block, final, res, ct):
             y = jax.lax.dynamic_slice_in_dim(o, start, steps, axis=1)  # (Bt, steps, 4)
             y = jnp.transpose(y.reshape(Bt, steps * 4)).reshape(steps, 4, Bt)
             comps.extend(y[:, j] for j in range(4))
-        return tuple(comps)
+        return _materialize(comps)
 
     def back(carry, s0, steps, theta_start):
         gth, galg, gp, gb = carry
@@ -505,21 +565,22 @@ def _blocked_bwd(renormalize, block, final, res, ct):
         )
         if final:  # the states before each step, recomputed from the block's start
             _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
-            go = None
+            xs = (factors,)
         else:
             prev, go = rows8(states, s0, steps), rows8(gout, 1 + s0, steps)
+            if renormalize:  # the states' cotangents pulled back through N, vectorised
+                go = _normalize_vjp(rows8(states, 1 + s0, steps), go)
+            xs = (factors, go)
+        if renormalize:  # N(θ₀) for the first step; the other states are unit already
+            prev = normalize(prev)
 
-        def rbody(gnext, x):
-            th, f = x[:2]
-            if go is not None:
-                gnext = tuple(u + v for u, v in zip(gnext, x[2], strict=True))
-            _, vjp = jax.vjp(g.step, th, f)
-            gprev, gf = vjp(gnext)
-            return gprev, gf
+        def rbody(mu, x):
+            if len(x) == 2:
+                mu = tuple(u + v for u, v in zip(mu, x[1], strict=True))
+            return _right_adjoint(x[0], mu), mu
 
-        xs = (prev, factors) if go is None else (prev, factors, go)
-        gth, gfac = jax.lax.scan(rbody, gth, xs, reverse=True)
-        galg_b, gxp, gxb = f_vjp(gfac)
+        gth, mus = jax.lax.scan(rbody, gth, xs, reverse=True)
+        galg_b, gxp, gxb = f_vjp(_left_adjoint(prev, mus))
         galg = jax.tree_util.tree_map(jnp.add, galg, galg_b)
         # Neighbouring blocks share ``history`` rows: add into the cotangent, do not overwrite.
         gp = jax.lax.dynamic_update_slice_in_dim(gp, g.slab(gp, s0, steps) + gxp, s0 * g.k, axis=1)
@@ -542,6 +603,8 @@ def _blocked_bwd(renormalize, block, final, res, ct):
     if g.rem:
         carry = back(carry, 0, g.rem, start(0))
     gth, galg, gp, gb = carry
+    if renormalize:  # the chain starts from N(θ₀)
+        gth = _normalize_vjp(flat(theta0), gth)
     if gout is not None:
         gth = tuple(u + gout[j // 4][:, 0, j % 4] for j, u in enumerate(gth))
     gt0 = tuple(u.reshape(g.S) for u in gth)

@@ -50,17 +50,25 @@ def qmul(a, b):
     a = check_last_axis(a, 4, "a")
     b = check_last_axis(b, 4, "b")
     check_batch_shapes(a=a.shape[:-1], b=b.shape[:-1])
-    a0, av = a[..., :1], a[..., 1:]
-    b0, bv = b[..., :1], b[..., 1:]
-    scalar = a0 * b0 - jnp.sum(av * bv, axis=-1, keepdims=True)
-    vector = a0 * bv + b0 * av + cross(av, bv)
-    return jnp.concatenate([scalar, vector], axis=-1)
+    # Written out on components, stacked once: XLA fuses this into one pass, where the
+    # slice / sum / cross / concatenate form ran several times slower inside reductions.
+    a0, a1, a2, a3 = (a[..., i] for i in range(4))
+    b0, b1, b2, b3 = (b[..., i] for i in range(4))
+    return jnp.stack(
+        [
+            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
+        ],
+        axis=-1,
+    )
 
 
 def qconj(q):
     """Quaternion conjugate ``q̄`` (negated vector part), shape (..., 4)."""
     q = check_last_axis(q, 4, "q")
-    return jnp.concatenate([q[..., :1], -q[..., 1:]], axis=-1)
+    return jnp.stack([q[..., 0], -q[..., 1], -q[..., 2], -q[..., 3]], axis=-1)
 
 
 def _pure(v):

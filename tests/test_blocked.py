@@ -109,13 +109,19 @@ def test_blocked_float32_and_vmap():
     _close(vm, dqnav.integrate(alg, p, b).theta, 1e-14)
 
 
-def _loss(states, block):
+def _loss(states, block, renormalize=True):
     """A loss of the HISTORY_CROSS structure's trajectory, as a function of all its inputs."""
 
     def loss(C, p, b, real0, dual0, w):
         alg = dqnav.bilinear(HISTORY_CROSS.k, C, HISTORY_CROSS.history)
         traj = dqnav.integrate(
-            alg, p, b, dqnav.DualQuaternion(real0, dual0), states=states, block=block
+            alg,
+            p,
+            b,
+            dqnav.DualQuaternion(real0, dual0),
+            states=states,
+            block=block,
+            renormalize=renormalize,
         )
         th = traj.theta
         # Nonlinear in the attitude, weighted in the dual part: every state component counts.
@@ -149,6 +155,35 @@ def test_blocked_adjoint_equals_autodiff():
             scale = float(np.abs(np.asarray(r)).max())
             assert scale > 0
             np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-12 * scale)
+
+
+def test_blocked_adjoint_off_the_unit_manifold():
+    """A non-unit θ₀ (scaled by a dual scalar) and renormalize=False, against autodiff.
+
+    The adjoint hoists renormalisation out of the reverse recurrence (N commutes with the
+    products: it divides by a dual scalar), so the cases where θ₀ or the chain is not unit
+    are the ones where that could go wrong.
+    """
+    alg = HISTORY_CROSS
+    batch, N = (2,), 24
+    p, b = _increments(alg, batch, N, seed=7)
+    th0 = _theta0(batch)
+    real0 = 1.3 * th0.real
+    dual0 = 1.3 * th0.dual + 0.2 * th0.real  # (1.3 + 0.2 s) θ₀: off the unit manifold
+    rng = np.random.default_rng(8)
+    C = jnp.asarray(alg.C)
+    argnums = (0, 1, 2, 3, 4)
+    for states in ("all", "final"):
+        for renormalize in (True, False):
+            rows = N + 1 if states == "all" else 1
+            w = jnp.asarray(rng.normal(size=(*batch, rows, 8)))
+            args = (C, p, b, real0, dual0, w)
+            got = jax.jit(jax.grad(_loss(states, 8, renormalize), argnums))(*args)
+            want = jax.jit(jax.grad(_loss(states, None, renormalize), argnums))(*args)
+            for g, r in zip(got, want, strict=True):
+                scale = float(np.abs(np.asarray(r)).max())
+                assert scale > 0
+                np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-12 * scale)
 
 
 def test_blocked_adjoint_against_finite_differences():
