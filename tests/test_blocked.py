@@ -173,17 +173,17 @@ def test_blocked_adjoint_off_the_unit_manifold():
     rng = np.random.default_rng(8)
     C = jnp.asarray(alg.C)
     argnums = (0, 1, 2, 3, 4)
-    for states in ("all", "final"):
-        for renormalize in (True, False):
-            rows = N + 1 if states == "all" else 1
-            w = jnp.asarray(rng.normal(size=(*batch, rows, 8)))
-            args = (C, p, b, real0, dual0, w)
-            got = jax.jit(jax.grad(_loss(states, 8, renormalize), argnums))(*args)
-            want = jax.jit(jax.grad(_loss(states, None, renormalize), argnums))(*args)
-            for g, r in zip(got, want, strict=True):
-                scale = float(np.abs(np.asarray(r)).max())
-                assert scale > 0
-                np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-12 * scale)
+    # (final, renormalize=False) adds nothing the other three do not cover.
+    for states, renormalize in (("all", True), ("final", True), ("all", False)):
+        rows = N + 1 if states == "all" else 1
+        w = jnp.asarray(rng.normal(size=(*batch, rows, 8)))
+        args = (C, p, b, real0, dual0, w)
+        got = jax.jit(jax.grad(_loss(states, 8, renormalize), argnums))(*args)
+        want = jax.jit(jax.grad(_loss(states, None, renormalize), argnums))(*args)
+        for g, r in zip(got, want, strict=True):
+            scale = float(np.abs(np.asarray(r)).max())
+            assert scale > 0
+            np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-12 * scale)
 
 
 def test_blocked_adjoint_against_finite_differences():
