@@ -460,13 +460,16 @@ def blocked_bilinear(algorithm, p, b, theta0, renormalize: bool, block: int, fin
     :func:`exp_dual`, :func:`chain_scan`); XLA may fuse it differently, so the two agree to
     rounding (bit for bit in most cases).
 
-    Reverse mode is the exact discrete adjoint, blocked the same way (a ``custom_vjp``). With
-    all states returned, the backward pass reads the states before each step from the output
-    itself; with ``final``, the forward pass keeps θ at the block starts only (memory
-    (N / block) × batch × 8) and the backward pass recomputes each block's states from its
-    start. It runs over the blocks in reverse, recomputes each block's factors, pulls the
-    cotangent back through the steps with the ``jax.vjp`` of one step, then through the
-    factors with the ``jax.vjp`` of the block's factor map (to C, p and b). Forward mode
+    Reverse mode is a hand-built adjoint, blocked the same way (a ``custom_vjp``; see
+    :func:`_blocked_bwd`). With all states returned, the backward pass reads the states
+    before each step from the output itself; with ``final``, the forward pass keeps θ at the
+    block starts only (memory (N / block) × batch × 8) and the backward pass recomputes each
+    block's states from its start. It runs over the blocks in reverse, recomputes each
+    block's factors, pulls the states' cotangents back through the renormalisation
+    (vectorised over the block), runs the linear reverse recurrence of the chain (one
+    product per step), and pulls the result through the ``jax.vjp`` of the block's factor
+    map (to C, p and b). Gradients agree with autodiff of the two-stage path to rounding
+    (tests: 1e-12 relative, also off the unit manifold and without renormalisation). Forward mode
     (``jax.jvp``) is not defined for a ``custom_vjp``; ``integrate(..., block=None)``
     supports both modes.
 

@@ -247,6 +247,36 @@ def best_of(fn, reps):
     return min(ts)
 
 
+def best_of_interleaved(fns, reps):
+    """Best time of each of ``fns``, run alternately: the machine's drift hits all alike."""
+    best = [float("inf")] * len(fns)
+    for _ in range(reps):
+        for i, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best
+
+
+def alternate(res, name, shape, steps, contenders, reps):
+    """Headline ratios again, numba and dqnav contenders timed alternately in one loop.
+
+    ``contenders``: (label, zero-argument callable) pairs, the first being the numba loop.
+    The rows above time each program in turn, minutes apart on a shared machine; these
+    ratios do not carry that drift. Recorded in ``res["alternate"]`` and printed.
+    """
+    times = best_of_interleaved([fn for _, fn in contenders], max(reps, 5))
+    entry = dict(alg=name, shape=shape, numba_steps_per_s=steps / times[0], ratios={})
+    for (label, _), t in zip(contenders[1:], times[1:], strict=True):
+        entry["ratios"][label] = times[0] / t
+    res.setdefault("alternate", []).append(entry)
+    print(
+        f"{name} {shape} timed alternately (x numba at {steps / times[0] / 1e6:.2f} Msteps/s): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in entry["ratios"].items()),
+        flush=True,
+    )
+
+
 def time_jax(f, args, steps, reps):
     """Compile time, best run time and XLA's memory figures of jit(f)(*args)."""
     t0 = time.perf_counter()
@@ -453,6 +483,18 @@ def markdown(res):
             f"{'' if ratio is None else f'{ratio:.2f}'} | {'' if cs is None else f'{cs:.2f}'} | "
             f"{'' if not pk else f'{pk / 2**20:.0f}'} |"
         )
+    if res.get("alternate"):
+        lines += [
+            "",
+            "Headline ratios to the numba loop, the contenders timed alternately in one loop "
+            "(best of each; free of the drift between the rows above):",
+            "",
+        ]
+        for e in res["alternate"]:
+            lines.append(
+                f"- {e['alg']} {e['shape']} (numba {e['numba_steps_per_s'] / 1e6:.2f} "
+                "Msteps/s): " + ", ".join(f"{k} {v:.2f} ×" for k, v in e["ratios"].items())
+            )
     lines += [
         "",
         "Roofline (minimal traffic: the step's k·6 increments in, 8 state components "
@@ -648,25 +690,44 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
             return jnp.mean(jnp.sum(traj.velocity_I**2, -1)) + jnp.mean(traj.attitude[..., 1:] ** 2)
 
         r, _ = time_jax(jax.grad(loss), (alg.C, pj, bj), steps, reps)
-        fwd = next(
-            x
-            for x in rows
-            if x["alg"] == name
-            and x["shape"] == f"{B}x{N}"
-            and x["what"] == "dqnav integrate, batched call"
+        # The ratio from the gradient and the forward call timed alternately, so that the
+        # shared machine's drift between rows does not enter it.
+        fwd_c = jax.jit(lambda p, b: dqnav.integrate(alg, p, b).theta).lower(pj, bj).compile()
+        grad_c = jax.jit(jax.grad(loss)).lower(alg.C, pj, bj).compile()
+        t_fwd, t_grad = best_of_interleaved(
+            [lambda: fwd_c(pj, bj), lambda: grad_c(alg.C, pj, bj)], max(reps, 5)
         )
         row(
             alg=name,
             what="dqnav grad wrt C of trajectory loss",
             shape=f"{B}x{N}",
             ratio_to_numba=r["steps_per_s"] / nb_rate,
-            ratio_to_forward=r["steps_per_s"] / fwd["steps_per_s"],
+            ratio_to_forward=t_fwd / t_grad,
             **r,
         )
         print(
-            f"     gradient / forward throughput = {r['steps_per_s'] / fwd['steps_per_s']:.2f}",
+            f"     gradient / forward throughput = {t_fwd / t_grad:.2f} (timed alternately: "
+            f"forward {steps / t_fwd / 1e6:.2f}, gradient {steps / t_grad / 1e6:.2f} Msteps/s)",
             flush=True,
         )
+    batched_c = jax.jit(lambda p, b: dqnav.integrate(alg, p, b).theta).lower(pj, bj).compile()
+    sharded_c = (
+        jax.jit(lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta)
+        .lower(pj, bj)
+        .compile()
+    )
+    alternate(
+        res,
+        name,
+        f"{B}x{N}",
+        steps,
+        [
+            ("numba", lambda: run_numba(alg, p, b)),
+            ("batched call", lambda: batched_c(pj, bj)),
+            ("integrate_sharded", lambda: sharded_c(pj, bj)),
+        ],
+        reps,
+    )
 
 
 def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_long):
@@ -721,6 +782,22 @@ def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_lon
         lambda p, b: dqnav.integrate(alg, p, b, method="chunked").theta,
         (pj.astype(jnp.float32), bj.astype(jnp.float32)),
         what="dqnav integrate method='chunked' float32",
+    )
+    chunked_c = jax.jit(lambda p, b: dqnav.integrate(alg, p, b, method="chunked").theta)
+    chunked_c = chunked_c.lower(pj, bj).compile()
+    assoc_c = jax.jit(lambda p, b: dqnav.integrate(alg, p, b, method="associative").theta)
+    assoc_c = assoc_c.lower(pj, bj).compile()
+    alternate(
+        res,
+        name,
+        f"1x{N_long}",
+        N_long,
+        [
+            ("numba", lambda: run_numba(alg, p, b)),
+            ("chunked", lambda: chunked_c(pj, bj)),
+            ("associative", lambda: assoc_c(pj, bj)),
+        ],
+        reps,
     )
     if name == "k=2":
         for ck in (None, 1000):
