@@ -248,10 +248,16 @@ def best_of(fn, reps):
 
 
 def best_of_interleaved(fns, reps):
-    """Best time of each of ``fns``, run alternately: the machine's drift hits all alike."""
+    """Best time of each of ``fns``, run alternately: the machine's drift hits all alike.
+
+    In each round every function runs twice in a row and only the second run is timed, so
+    that each is measured warm (its caches and freshly freed buffers its own), as in
+    :func:`best_of`, and not in the state the previous contender left behind.
+    """
     best = [float("inf")] * len(fns)
     for _ in range(reps):
         for i, fn in enumerate(fns):
+            jax.block_until_ready(fn())
             t0 = time.perf_counter()
             jax.block_until_ready(fn())
             best[i] = min(best[i], time.perf_counter() - t0)
