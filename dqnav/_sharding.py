@@ -94,6 +94,10 @@ def _run(algorithm, p, b, theta0, sharding, options):
     def local(alg, p_, b_, th):
         return integrate(alg, p_, b_, th, **dict(options))
 
+    # Place the inputs on the mesh first: shard_map over a mesh with Explicit axes (the
+    # default of jax.make_mesh) requires inputs already sharded as in_specs says.
+    p, b, theta0 = jax.device_put((p, b, theta0), sharding)
+
     # check_vma=False: constants made inside the kernels (identity states, zero cotangents)
     # carry no varying-axis type, which the replication check would reject in scan carries.
     f = jax.shard_map(

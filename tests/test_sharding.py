@@ -40,6 +40,15 @@ SCRIPT = textwrap.dedent(
         for x, y in ((got.theta.real, ref.real), (got.theta.dual, ref.dual),
                      (one.theta.real, ref.real)):
             assert float(jnp.abs(x - y).max()) <= tol, float(jnp.abs(x - y).max())
+    # A mesh from jax.make_mesh (Explicit axes by default) and one with Auto axes.
+    p = jnp.asarray(rng.normal(size=(8, 2 * 12, 3)) * 0.05)
+    b = jnp.asarray(rng.normal(size=(8, 2 * 12, 3)) * 0.5)
+    ref = dqnav.integrate(alg, p, b).theta
+    for mesh in (jax.make_mesh((4,), ("data",)),
+                 jax.make_mesh((4,), ("data",), axis_types=(jax.sharding.AxisType.Auto,))):
+        got = dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta
+        assert len(got.real.sharding.device_set) == 4
+        assert float(jnp.abs(got.dual - ref.dual).max()) < 1e-13
     # theta0, another method, and the gradient through the sharded batch.
     p = jnp.asarray(rng.normal(size=(5, 2 * 10, 3)) * 0.05)
     b = jnp.asarray(rng.normal(size=(5, 2 * 10, 3)) * 0.5)
