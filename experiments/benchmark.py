@@ -648,6 +648,9 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
             (f"{name} dqnav vs numba max|diff| {B}x{N}", all_states) if "batched" in label else None
         )
         bench(f, (pj, bj), what=label, check=check)
+    # The sharded rows take the increments already placed on the mesh (as a tuning loop would
+    # hold them): with inputs on one device every call first moves half of them over, which
+    # measured 1.2–2 × slower and erratic.
     ps = jax.device_put(pj, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
     bs = jax.device_put(bj, ps.sharding)
     bench(
@@ -685,7 +688,7 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
     )
     bench(
         lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta,
-        (p32, b32),
+        jax.device_put((p32, b32), ps.sharding),  # placed on the mesh, as ps, bs above
         what="dqnav integrate_sharded float32",
     )
     # gradient of a scalar loss of the whole trajectory wrt the coefficients
@@ -719,7 +722,7 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
     batched_c = jax.jit(lambda p, b: dqnav.integrate(alg, p, b).theta).lower(pj, bj).compile()
     sharded_c = (
         jax.jit(lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta)
-        .lower(pj, bj)
+        .lower(ps, bs)
         .compile()
     )
     alternate(
@@ -730,7 +733,7 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
         [
             ("numba", lambda: run_numba(alg, p, b)),
             ("batched call", lambda: batched_c(pj, bj)),
-            ("integrate_sharded", lambda: sharded_c(pj, bj)),
+            ("integrate_sharded", lambda: sharded_c(ps, bs)),
         ],
         reps,
     )
