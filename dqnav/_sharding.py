@@ -56,6 +56,10 @@ def integrate_sharded(
     Returns:
         The same :class:`Trajectory` as :func:`dqnav.integrate` (to rounding), its arrays
         sharded over the mesh along the batch axis.
+
+    Called repeatedly on the same increments (a tuning loop), place them on the mesh once,
+    ``jax.device_put(p, NamedSharding(mesh, P(axis)))``: increments held on one device are
+    moved to their shards on every call (measured 1.2–2 × slower on 2 CPU devices).
     """
     if mesh is not None and devices is not None:
         raise ValueError("give mesh or devices, not both")
