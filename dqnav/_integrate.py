@@ -245,11 +245,11 @@ def integrate(
             or ``"chunked"``: each iteration slices ``block`` steps of every trajectory's
             increments, computes their factors in cache and runs the chain over them, writing
             states straight into the (..., N + 1, 4) output. Reverse-mode derivatives
-            (``jax.grad``, ``jax.vjp``) come from its blocked discrete adjoint (a
-            ``custom_vjp``, memory bounded without ``checkpoint_every``); forward mode
-            (``jax.jvp``, ``jax.jacfwd``) is not defined there. ``block=None`` selects the
-            two-stage path (all factors first, then the chain), equal to rounding and
-            differentiable in both modes.
+            (``jax.grad``, ``jax.vjp``) come from its blocked adjoint (a ``custom_vjp``,
+            equal to autodiff to rounding, memory bounded without ``checkpoint_every``);
+            forward mode (``jax.jvp``, ``jax.jacfwd``) is not defined there. ``block=None``
+            selects the two-stage path (all factors first, then the chain), equal to
+            rounding and differentiable in both modes.
 
     Returns:
         A :class:`Trajectory` with states of batch shape (..., N + 1), or (..., 1) with
