@@ -570,9 +570,10 @@ def _blocked_bwd(renormalize, block, final, res, ct):
             _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
             xs = (factors,)
         else:
-            prev, go = rows8(states, s0, steps), rows8(gout, 1 + s0, steps)
+            both = rows8(states, s0, steps + 1)  # θ before and after each step, read once
+            prev, go = tuple(x[:-1] for x in both), rows8(gout, 1 + s0, steps)
             if renormalize:  # the states' cotangents pulled back through N, vectorised
-                go = _normalize_vjp(rows8(states, 1 + s0, steps), go)
+                go = _normalize_vjp(tuple(x[1:] for x in both), go)
             xs = (factors, go)
         if renormalize:  # N(θ₀) for the first step; the other states are unit already
             prev = normalize(prev)
