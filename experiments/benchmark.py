@@ -264,6 +264,12 @@ def best_of_interleaved(fns, reps):
     return best
 
 
+def compiled_call(f, args):
+    """jit(f) compiled for ``args``, as a zero-argument callable (for alternate timing)."""
+    c = jax.jit(f).lower(*args).compile()
+    return lambda: c(*args)
+
+
 def alternate(res, name, shape, steps, contenders, reps):
     """Headline ratios again, numba and dqnav contenders timed alternately in one loop.
 
@@ -691,6 +697,7 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
         jax.device_put((p32, b32), ps.sharding),  # placed on the mesh, as ps, bs above
         what="dqnav integrate_sharded float32",
     )
+    batched = compiled_call(lambda p, b: dqnav.integrate(alg, p, b).theta, (pj, bj))
     # gradient of a scalar loss of the whole trajectory wrt the coefficients
     if B <= 1000:
 
@@ -701,11 +708,8 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
         r, _ = time_jax(jax.grad(loss), (alg.C, pj, bj), steps, reps)
         # The ratio from the gradient and the forward call timed alternately, so that the
         # shared machine's drift between rows does not enter it.
-        fwd_c = jax.jit(lambda p, b: dqnav.integrate(alg, p, b).theta).lower(pj, bj).compile()
-        grad_c = jax.jit(jax.grad(loss)).lower(alg.C, pj, bj).compile()
-        t_fwd, t_grad = best_of_interleaved(
-            [lambda: fwd_c(pj, bj), lambda: grad_c(alg.C, pj, bj)], max(reps, 5)
-        )
+        grad = compiled_call(jax.grad(loss), (alg.C, pj, bj))
+        t_fwd, t_grad = best_of_interleaved([batched, grad], max(reps, 5))
         row(
             alg=name,
             what="dqnav grad wrt C of trajectory loss",
@@ -719,24 +723,15 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
             f"forward {steps / t_fwd / 1e6:.2f}, gradient {steps / t_grad / 1e6:.2f} Msteps/s)",
             flush=True,
         )
-    batched_c = jax.jit(lambda p, b: dqnav.integrate(alg, p, b).theta).lower(pj, bj).compile()
-    sharded_c = (
-        jax.jit(lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta)
-        .lower(ps, bs)
-        .compile()
+    sharded = compiled_call(
+        lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta, (ps, bs)
     )
-    alternate(
-        res,
-        name,
-        f"{B}x{N}",
-        steps,
-        [
-            ("numba", lambda: run_numba(alg, p, b)),
-            ("batched call", lambda: batched_c(pj, bj)),
-            ("integrate_sharded", lambda: sharded_c(ps, bs)),
-        ],
-        reps,
-    )
+    contenders = [
+        ("numba", lambda: run_numba(alg, p, b)),
+        ("batched call", batched),
+        ("integrate_sharded", sharded),
+    ]
+    alternate(res, name, f"{B}x{N}", steps, contenders, reps)
 
 
 def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_long):
@@ -792,22 +787,11 @@ def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_lon
         (pj.astype(jnp.float32), bj.astype(jnp.float32)),
         what="dqnav integrate method='chunked' float32",
     )
-    chunked_c = jax.jit(lambda p, b: dqnav.integrate(alg, p, b, method="chunked").theta)
-    chunked_c = chunked_c.lower(pj, bj).compile()
-    assoc_c = jax.jit(lambda p, b: dqnav.integrate(alg, p, b, method="associative").theta)
-    assoc_c = assoc_c.lower(pj, bj).compile()
-    alternate(
-        res,
-        name,
-        f"1x{N_long}",
-        N_long,
-        [
-            ("numba", lambda: run_numba(alg, p, b)),
-            ("chunked", lambda: chunked_c(pj, bj)),
-            ("associative", lambda: assoc_c(pj, bj)),
-        ],
-        reps,
-    )
+    contenders = [("numba", lambda: run_numba(alg, p, b))] + [
+        (m, compiled_call(lambda p, b, m=m: dqnav.integrate(alg, p, b, method=m).theta, (pj, bj)))
+        for m in ("chunked", "associative")
+    ]
+    alternate(res, name, f"1x{N_long}", N_long, contenders, reps)
     if name == "k=2":
         for ck in (None, 1000):
 
