@@ -25,6 +25,7 @@ import jax.numpy as jnp
 
 from ._coning import Bilinear
 from ._quaternion import _COS_HALF, _EXP_SERIES_BELOW, _SINC_HALF, _series
+from ._quaternion import _qmul_components as _qmul
 
 __all__ = [
     "rotation_vectors",
@@ -107,17 +108,6 @@ def exp_dual(phi, phi0):
         alpha * phi0[0] - bd * phi[0],
         alpha * phi0[1] - bd * phi[1],
         alpha * phi0[2] - bd * phi[2],
-    )
-
-
-def _qmul(a, b):
-    a0, a1, a2, a3 = a
-    b0, b1, b2, b3 = b
-    return (
-        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
     )
 
 

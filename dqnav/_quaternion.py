@@ -52,16 +52,19 @@ def qmul(a, b):
     check_batch_shapes(a=a.shape[:-1], b=b.shape[:-1])
     # Written out on components, stacked once: XLA fuses this into one pass, where the
     # slice / sum / cross / concatenate form ran several times slower inside reductions.
-    a0, a1, a2, a3 = (a[..., i] for i in range(4))
-    b0, b1, b2, b3 = (b[..., i] for i in range(4))
-    return jnp.stack(
-        [
-            a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
-            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
-            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
-            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
-        ],
-        axis=-1,
+    comps = _qmul_components(tuple(a[..., i] for i in range(4)), tuple(b[..., i] for i in range(4)))
+    return jnp.stack(comps, axis=-1)
+
+
+def _qmul_components(a, b):
+    """Hamilton product on 4-tuples of component arrays (also the fused kernels' product)."""
+    a0, a1, a2, a3 = a
+    b0, b1, b2, b3 = b
+    return (
+        a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+        a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+        a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+        a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0,
     )
 
 
