@@ -332,10 +332,33 @@ def scan_bilinear(
     return tuple(s.reshape(blocks * K, *s.shape[2:])[:N] for s in states)
 
 
+# Trajectories per batch tile of the blocked kernel: a block's working set (slabs, factors,
+# states) is then a few hundred kB and stays in a core's L2; 10 000 trajectories at once
+# spilled to L3 and ran 2.6× slower per step on XLA:CPU.
+_TILE = 1024
+
+
+def _tiling(Bt: int, tile: int):
+    """(size, count, last): ``count`` tiles of ``size`` trajectories, then one of ``last`` ≥ 0.
+
+    Tiles of at most ``tile``; a size that divides the batch is preferred, so that no short
+    last tile (a second compiled copy of the loops) is needed.
+    """
+    if Bt <= tile:
+        return Bt, 1, 0
+    nt = -(-Bt // tile)
+    size = -(-Bt // nt)
+    while Bt % size and size > (Bt // nt) // 2 + 1:
+        size -= 1
+    if Bt % size:
+        size = -(-Bt // nt)
+    return size, Bt // size, Bt % size
+
+
 class _Blocks:
     """Shapes and per-block pieces of the blocked kernel (static: plain Python ints)."""
 
-    def __init__(self, algorithm, p, block: int, renormalize: bool):
+    def __init__(self, algorithm, p, block: int, renormalize: bool, tile: int):
         self.k, self.h = algorithm.k, algorithm.history
         self.S = p.shape[:-2]
         self.n = p.shape[-2]
@@ -344,20 +367,37 @@ class _Blocks:
         self.T = max(1, min(int(block), self.N))
         self.nb, self.rem = divmod(self.N, self.T)
         self.renormalize = renormalize
+        self.size, self.count, self.last = _tiling(self.Bt, int(tile))
 
     def flat(self, x):  # (..., n, 3) → (Bt, n, 3)
         return x.reshape(self.Bt, self.n, 3)
 
-    def slab(self, x2, s0, steps):
-        """Rows s0 k … (s0 + steps) k + h of every trajectory, (Bt, steps k + h, 3)."""
-        return jax.lax.dynamic_slice_in_dim(x2, s0 * self.k, steps * self.k + self.h, axis=1)
+    def tiles(self, body, carry):
+        """carry ← body(carry, t0, size) over the batch tiles (``lax.scan`` over whole ones)."""
+        if self.count > 1:
+            carry, _ = jax.lax.scan(
+                lambda c, i: (body(c, i * self.size, self.size), None),
+                carry,
+                jnp.arange(self.count),
+            )
+        else:
+            carry = body(carry, 0, self.size)
+        if self.last:
+            carry = body(carry, self.count * self.size, self.last)
+        return carry
+
+    def slab(self, x2, t0, size, s0, steps):
+        """Rows s0 k … (s0 + steps) k + h of trajectories t0 … t0 + size − 1."""
+        return jax.lax.dynamic_slice(
+            x2, (t0, s0 * self.k, 0), (size, steps * self.k + self.h, x2.shape[2])
+        )
 
     def factors(self, algorithm, xp, xb, steps):
-        """ϑ of the block's steps, 8 × (steps, Bt), from slabs (Bt, steps k + h, 3)."""
-        k, h, Bt = self.k, self.h, self.Bt
+        """ϑ of the block's steps, 8 × (steps, size), from slabs (size, steps k + h, 3)."""
+        k, h, size = self.k, self.h, xp.shape[0]
 
-        def rows(x):  # rows[a][j] (steps, Bt): row a + i k of step i; the batch axis last
-            xt = jnp.transpose(x.reshape(Bt, -1)).reshape(steps * k + h, 3, Bt)
+        def rows(x):  # rows[a][j] (steps, size): row a + i k of step i; the batch axis last
+            xt = jnp.transpose(x.reshape(size, -1)).reshape(steps * k + h, 3, size)
             return [
                 [xt[a : a + (steps - 1) * k + 1 : k, j] for j in range(3)] for a in range(h + k)
             ]
@@ -369,7 +409,7 @@ class _Blocks:
         return _step(theta, f, self.renormalize)
 
     def chain(self, theta, factors, write: bool):
-        """θ over the block; with ``write`` also the states stacked (steps, 4, Bt) twice."""
+        """θ over the block; with ``write`` also the states stacked (steps, 4, size) twice."""
 
         def body(th, f):
             new = self.step(th, f)
@@ -378,79 +418,103 @@ class _Blocks:
         return jax.lax.scan(body, theta, factors)
 
 
-def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, starts=False):
-    """The blocked kernel; with ``starts`` also θ at every block start (nb + 1, 8, Bt)."""
-    g = _Blocks(algorithm, p, block, renormalize)
+def _slice_batch(xs, t0, size):
+    """Trajectories t0 … t0 + size − 1 of each (Bt, ...) array in xs (the last axis for 2-D)."""
+    return tuple(jax.lax.dynamic_slice_in_dim(x, t0, size, axis=x.ndim - 1) for x in xs)
+
+
+def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, starts=False):
+    """The blocked kernel; with ``starts`` also θ at every block start (blocks, 8, Bt)."""
+    g = _Blocks(algorithm, p, block, renormalize, tile)
     p2, b2 = g.flat(p), g.flat(b)
     dtype = p.dtype
     N, Bt, T = g.N, g.Bt, g.T
 
-    def run(theta, outs, s0, steps):
-        """Steps s0 … s0 + steps − 1 (s0 may be traced, steps is static)."""
-        factors = g.factors(algorithm, g.slab(p2, s0, steps), g.slab(b2, s0, steps), steps)
-        theta, ys = g.chain(theta, factors, not final)
-        if not final:
-            outs = tuple(
-                jax.lax.dynamic_update_slice(
-                    o, jnp.transpose(y.reshape(steps * 4, Bt)).reshape(Bt, steps, 4), (0, 1 + s0, 0)
-                )
-                for o, y in zip(outs, ys, strict=True)
-            )
-        return theta, outs
-
-    theta = tuple(jnp.reshape(t, (Bt,)).astype(dtype) for t in theta0)
+    theta_all = tuple(jnp.reshape(t, (Bt,)).astype(dtype) for t in theta0)
     # Opaque to constant folding: with θ₀ = identity (a constant) XLA would otherwise fold the
     # whole initial output buffer at compile time (seconds for 10⁷ states).
-    theta = jax.lax.optimization_barrier(theta)
-    outs = ()
-    if not final:
+    theta_all = jax.lax.optimization_barrier(theta_all)
+    outs = None
+    if not final:  # one output for the whole batch; every tile writes its rows in place
         outs = tuple(
             jax.lax.dynamic_update_slice(
                 jnp.zeros((Bt, N + 1, 4), dtype), jnp.stack(part, axis=-1)[:, None, :], (0, 0, 0)
             )
-            for part in (theta[:4], theta[4:])
+            for part in (theta_all[:4], theta_all[4:])
         )
+    ends = jnp.zeros((8, Bt), dtype) if final else None
+    kept = jnp.zeros((int(g.rem > 0) + g.nb, 8, Bt), dtype) if starts else None
 
-    def scan_body(carry, i):
-        new = run(*carry, g.rem + i * T, T)
-        return new, (jnp.stack(carry[0]) if starts else None)
+    def one_tile(bufs, t0, size):
+        outs, ends, kept = bufs
 
-    # The short block (N mod block steps) runs first, on the freshly made output, so that no
-    # dynamic update of the loop's output follows the loop.
-    kept = []
-    if g.rem:
-        kept.append(jnp.stack(theta)[None])
-        theta, outs = run(theta, outs, 0, g.rem)
-    if g.nb:
-        (theta, outs), st = jax.lax.scan(scan_body, (theta, outs), jnp.arange(g.nb))
-        kept.append(st)
+        def run(theta, outs, s0, steps):
+            """Steps s0 … s0 + steps − 1 (s0 may be traced, steps is static)."""
+            xp, xb = g.slab(p2, t0, size, s0, steps), g.slab(b2, t0, size, s0, steps)
+            theta, ys = g.chain(theta, g.factors(algorithm, xp, xb, steps), not final)
+            if not final:
+                outs = tuple(
+                    jax.lax.dynamic_update_slice(
+                        o,
+                        jnp.transpose(y.reshape(steps * 4, size)).reshape(size, steps, 4),
+                        (t0, 1 + s0, 0),
+                    )
+                    for o, y in zip(outs, ys, strict=True)
+                )
+            return theta, outs
+
+        def scan_body(carry, i):
+            new = run(*carry, g.rem + i * T, T)
+            return new, (jnp.stack(carry[0]) if starts else None)
+
+        theta = _slice_batch(theta_all, t0, size)
+        # The short block (N mod block steps) runs first, on the freshly made output, so that
+        # no dynamic update of the loop's output follows the loop.
+        st = []
+        if g.rem:
+            st.append(jnp.stack(theta)[None])
+            theta, outs = run(theta, outs, 0, g.rem)
+        if g.nb:
+            (theta, outs), s = jax.lax.scan(scan_body, (theta, outs), jnp.arange(g.nb))
+            st.append(s)
+        if final:
+            ends = jax.lax.dynamic_update_slice(ends, jnp.stack(theta), (0, t0))
+        if starts:
+            kept = jax.lax.dynamic_update_slice(kept, jnp.concatenate(st), (0, 0, t0))
+        return outs, ends, kept
+
+    outs, ends, kept = g.tiles(one_tile, (outs, ends, kept))
     if final:
-        result = tuple(t.reshape(g.S) for t in theta)
+        result = tuple(ends[j].reshape(g.S) for j in range(8))
     else:
         result = tuple(o.reshape(*g.S, N + 1, 4) for o in outs)
-    return (result, jnp.concatenate(kept)) if starts else result
+    return (result, kept) if starts else result
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(4, 5, 6))
-def blocked_bilinear(algorithm, p, b, theta0, renormalize: bool, block: int, final: bool):
+@functools.partial(jax.custom_vjp, nondiff_argnums=(4, 5, 6, 7))
+def blocked_bilinear(
+    algorithm, p, b, theta0, renormalize: bool, block: int, final: bool, tile: int = _TILE
+):
     """The whole step, ``block`` steps at a time, on (trajectory, step)-major increments.
 
     The default kernel of :func:`dqnav.integrate` for a :class:`~dqnav.Bilinear` algorithm.
-    One ``lax.scan`` runs over blocks of ``block`` steps (after one short block of
-    N mod ``block`` steps, if any); each iteration reads the
-    ``block k + history`` increment rows of every trajectory with one dynamic slice of the
-    user's (..., n, 3) arrays, transposes that small slab (it stays in cache) to put the
-    batch axis last, computes Φ, its transference and ϑ = exp_dual(Φ) vectorised over
-    (block, batch), runs the chain θ_i = θ_{i−1} ∘ ϑ_i over the block's steps, and writes the
-    block's states with one transpose and a dynamic update into the (..., N + 1, 4) outputs.
-    No array of N factors or states in step-major order is ever formed, nothing large is
-    transposed, and the working set of an iteration is a few hundred kB.
+    The batch (flattened) is cut into tiles of at most ``tile`` trajectories, run one after
+    another (a block's working set then stays in a core's L2). For each tile one ``lax.scan``
+    runs over blocks of ``block`` steps (after one short block of N mod ``block`` steps, if
+    any); each iteration reads the ``block k + history`` increment rows of the tile's
+    trajectories with one dynamic slice of the user's (..., n, 3) arrays, transposes that
+    small slab (it stays in cache) to put the batch axis last, computes Φ, its transference
+    and ϑ = exp_dual(Φ) vectorised over (block, tile), runs the chain θ_i = θ_{i−1} ∘ ϑ_i over
+    the block's steps, and writes the block's states with one transpose and a dynamic update
+    into the one (..., N + 1, 4) output of the whole batch. No array of N factors or states in
+    step-major order is ever formed, nothing large is transposed or copied, and the working
+    set of an iteration is a few hundred kB.
 
     Same arithmetic, in the same order, as the two-stage path (:func:`rotation_vectors`,
     :func:`exp_dual`, :func:`chain_scan`); XLA may fuse it differently, so the two agree to
     rounding (bit for bit in most cases).
 
-    Reverse mode is a hand-built adjoint, blocked the same way (a ``custom_vjp``; see
+    Reverse mode is a hand-built adjoint, blocked and tiled the same way (a ``custom_vjp``; see
     :func:`_blocked_bwd`). With all states returned, the backward pass reads the states
     before each step from the output itself; with ``final``, the forward pass keeps θ at the
     block starts only (memory (N / block) × batch × 8) and the backward pass recomputes each
@@ -466,14 +530,16 @@ def blocked_bilinear(algorithm, p, b, theta0, renormalize: bool, block: int, fin
     p, b: (..., history + N k, 3); theta0: 8-tuple of (...) arrays. Returns (real, dual) of
     shape (..., N + 1, 4), or with ``final`` θ_N as an 8-tuple of (...) arrays.
     """
-    return _blocked_forward(algorithm, p, b, theta0, renormalize, block, final)
+    return _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile)
 
 
-def _blocked_fwd(algorithm, p, b, theta0, renormalize, block, final):
+def _blocked_fwd(algorithm, p, b, theta0, renormalize, block, final, tile):
     if final:  # keep θ at the block starts; the backward pass recomputes the states
-        result, starts = _blocked_forward(algorithm, p, b, theta0, renormalize, block, True, True)
+        result, starts = _blocked_forward(
+            algorithm, p, b, theta0, renormalize, block, True, tile, True
+        )
         return result, (algorithm, p, b, (starts, result, theta0))
-    result = _blocked_forward(algorithm, p, b, theta0, renormalize, block, False)
+    result = _blocked_forward(algorithm, p, b, theta0, renormalize, block, False, tile)
     # The states are the output: nothing to recompute.
     return result, (algorithm, p, b, (result, None, theta0))
 
@@ -507,8 +573,8 @@ def _normalize_vjp(x, ct):
     return jax.vjp(normalize, tuple(x))[1](tuple(ct))[0]
 
 
-def _blocked_bwd(renormalize, block, final, res, ct):
-    """Adjoint of the chain θ_i = N(θ_{i−1} ∘ ϑ_i), blocked like the forward pass.
+def _blocked_bwd(renormalize, block, final, tile, res, ct):
+    """Adjoint of the chain θ_i = N(θ_{i−1} ∘ ϑ_i), blocked and tiled like the forward pass.
 
     Renormalisation N divides by the dual norm, a dual scalar, and dual scalars commute with
     every product, so θ_i = N(Π_i) with Π_i = N(θ₀) ∘ ϑ_1 ∘ … ∘ ϑ_i unnormalised (exactly in
@@ -521,7 +587,7 @@ def _blocked_bwd(renormalize, block, final, res, ct):
     renormalisation it is the exact discrete adjoint.
     """
     algorithm, p, b, (saved, theta_n, theta0) = res
-    g = _Blocks(algorithm, p, block, renormalize)
+    g = _Blocks(algorithm, p, block, renormalize, tile)
     p2, b2 = g.flat(p), g.flat(b)
     Bt, T = g.Bt, g.T
     dtype = p.dtype
@@ -542,17 +608,17 @@ def _blocked_bwd(renormalize, block, final, res, ct):
         states = flat_states(saved)
         gtheta = tuple(jnp.zeros((Bt,), dtype) for _ in range(8))
 
-    def rows8(pair, start, steps):  # rows start … start + steps − 1 of (Bt, N + 1, 4) pairs
+    def rows8(pair, t0, size, start, steps):  # rows start … start + steps − 1, (steps, size)
         comps = []
         for o in pair:
-            y = jax.lax.dynamic_slice_in_dim(o, start, steps, axis=1)  # (Bt, steps, 4)
-            y = jnp.transpose(y.reshape(Bt, steps * 4)).reshape(steps, 4, Bt)
+            y = jax.lax.dynamic_slice(o, (t0, start, 0), (size, steps, 4))
+            y = jnp.transpose(y.reshape(size, steps * 4)).reshape(steps, 4, size)
             comps.extend(y[:, j] for j in range(4))
         return _materialize(comps)
 
-    def back(carry, s0, steps, theta_start):
+    def back(carry, t0, size, s0, steps, theta_start):
         gth, galg, gp, gb = carry
-        xp, xb = g.slab(p2, s0, steps), g.slab(b2, s0, steps)
+        xp, xb = g.slab(p2, t0, size, s0, steps), g.slab(b2, t0, size, s0, steps)
         factors, f_vjp = jax.vjp(
             lambda alg, xp_, xb_: g.factors(alg, xp_, xb_, steps), algorithm, xp, xb
         )
@@ -560,8 +626,8 @@ def _blocked_bwd(renormalize, block, final, res, ct):
             _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
             xs = (factors,)
         else:
-            both = rows8(states, s0, steps + 1)  # θ before and after each step, read once
-            prev, go = tuple(x[:-1] for x in both), rows8(gout, 1 + s0, steps)
+            both = rows8(states, t0, size, s0, steps + 1)  # θ before and after each step
+            prev, go = tuple(x[:-1] for x in both), rows8(gout, t0, size, 1 + s0, steps)
             if renormalize:  # the states' cotangents pulled back through N, vectorised
                 go = _normalize_vjp(tuple(x[1:] for x in both), go)
             xs = (factors, go)
@@ -577,26 +643,36 @@ def _blocked_bwd(renormalize, block, final, res, ct):
         galg_b, gxp, gxb = f_vjp(_left_adjoint(prev, mus))
         galg = jax.tree_util.tree_map(jnp.add, galg, galg_b)
         # Neighbouring blocks share ``history`` rows: add into the cotangent, do not overwrite.
-        gp = jax.lax.dynamic_update_slice_in_dim(gp, g.slab(gp, s0, steps) + gxp, s0 * g.k, axis=1)
-        gb = jax.lax.dynamic_update_slice_in_dim(gb, g.slab(gb, s0, steps) + gxb, s0 * g.k, axis=1)
+        at = (t0, s0 * g.k, 0)
+        gp = jax.lax.dynamic_update_slice(gp, g.slab(gp, t0, size, s0, steps) + gxp, at)
+        gb = jax.lax.dynamic_update_slice(gb, g.slab(gb, t0, size, s0, steps) + gxb, at)
         return gth, galg, gp, gb
+
+    def one_tile(carry, t0, size):
+        gt, galg, gp, gb = carry
+        if final:  # saved: θ at the start of the short block (if any), then of each block
+            start = lambda i: tuple(  # noqa: E731
+                jax.lax.dynamic_slice(saved, (i, 0, t0), (1, 8, size))[0]
+            )
+        else:
+            start = lambda i: None  # noqa: E731
+        first = 1 if g.rem else 0
+        c = (_slice_batch(gt, t0, size), galg, gp, gb)
+        if g.nb:
+
+            def scan_body(c, i):
+                return back(c, t0, size, g.rem + i * T, T, start(first + i)), None
+
+            c, _ = jax.lax.scan(scan_body, c, jnp.arange(g.nb), reverse=True)
+        if g.rem:
+            c = back(c, t0, size, 0, g.rem, start(0))
+        gth, galg, gp, gb = c
+        gt = tuple(jax.lax.dynamic_update_slice(u, v, (t0,)) for u, v in zip(gt, gth, strict=True))
+        return gt, galg, gp, gb
 
     galg = jax.tree_util.tree_map(jnp.zeros_like, algorithm)
     carry = (gtheta, galg, jnp.zeros_like(p2), jnp.zeros_like(b2))
-    if final:  # saved: θ at the start of the short block (if any), then of each full block
-        start = lambda i: tuple(saved[i, j] for j in range(8))  # noqa: E731
-    else:
-        start = lambda i: None  # noqa: E731
-    first = 1 if g.rem else 0
-    if g.nb:
-
-        def scan_body(c, i):
-            return back(c, g.rem + i * T, T, start(first + i)), None
-
-        carry, _ = jax.lax.scan(scan_body, carry, jnp.arange(g.nb), reverse=True)
-    if g.rem:
-        carry = back(carry, 0, g.rem, start(0))
-    gth, galg, gp, gb = carry
+    gth, galg, gp, gb = g.tiles(one_tile, carry)
     if renormalize:  # the chain starts from N(θ₀)
         gth = _normalize_vjp(flat(theta0), gth)
     if gout is not None:
@@ -608,47 +684,6 @@ def _blocked_bwd(renormalize, block, final, res, ct):
 blocked_bilinear.defvjp(_blocked_fwd, _blocked_bwd)
 
 
-# Trajectories per batch tile of the blocked kernel: a block's working set (slabs, factors,
-# states) is then a few hundred kB and stays in a core's L2; 10 000 trajectories at once
-# spilled to L3 and ran 2.6× slower per step on XLA:CPU.
-_TILE = 1024
-
-
-def blocked_bilinear_tiled(algorithm, p, b, theta0, renormalize, block, final, tile=_TILE):
-    """:func:`blocked_bilinear` over tiles of at most ``tile`` trajectories, one after another.
-
-    The batch (flattened) is cut into equal tiles run by ``lax.map``; a batch that no tile
-    size near ``tile`` divides leaves a last partial tile, run separately and concatenated.
-    """
-    S, n = p.shape[:-2], p.shape[-2]
-    Bt = math.prod(S)
-    if Bt <= tile:
-        return blocked_bilinear(algorithm, p, b, theta0, renormalize, block, final)
-    nt = -(-Bt // tile)
-    size = -(-Bt // nt)
-    while Bt % size and size > (Bt // nt) // 2 + 1:  # prefer a size that divides the batch
-        size -= 1
-    if Bt % size:
-        size = -(-Bt // nt)
-    main = (Bt // size) * size
-    p2, b2 = p.reshape(Bt, n, 3), b.reshape(Bt, n, 3)
-    t2 = tuple(jnp.reshape(t, (Bt,)) for t in theta0)
-
-    def run(x):
-        pp, bb, tt = x
-        return blocked_bilinear(algorithm, pp, bb, tt, renormalize, block, final)
-
-    def tiles(x):
-        return x[:main].reshape(main // size, size, *x.shape[1:])
-
-    out = jax.lax.map(run, (tiles(p2), tiles(b2), tuple(tiles(t) for t in t2)))
-    out = tuple(o.reshape(main, *o.shape[2:]) for o in out)
-    if main < Bt:
-        rest = run((p2[main:], b2[main:], tuple(t[main:] for t in t2)))
-        out = tuple(jnp.concatenate([o, r]) for o, r in zip(out, rest, strict=True))
-    return tuple(o.reshape(*S, *o.shape[1:]) for o in out)
-
-
 def chunked_bilinear(
     algorithm, p, b, theta0, renormalize: bool, block: int, chunk: int, final: bool
 ):
@@ -656,7 +691,7 @@ def chunked_bilinear(
 
     The first M = ⌊N / chunk⌋ · chunk steps of each trajectory are cut into chunks of
     ``chunk`` steps; every chunk, with the ``history`` rows before it, becomes one trajectory
-    of a batch integrated from the identity by :func:`blocked_bilinear_tiled`. A short scan over the
+    of a batch integrated from the identity by :func:`blocked_bilinear`. A short scan over the
     chunks' end states gives each chunk's starting state, and one vectorised product
     θ_start ∘ (local state) fixes up the states, as in :func:`chain_chunked`. The last
     N − M < ``chunk`` steps run as one short blocked integration from θ_M. (Padding the input
@@ -678,16 +713,14 @@ def chunked_bilinear(
         return body
 
     ident = _identity8((*S, nc), dtype)
-    local = blocked_bilinear_tiled(
-        algorithm, chunks(p), chunks(b), ident, renormalize, block, False
-    )
+    local = blocked_bilinear(algorithm, chunks(p), chunks(b), ident, renormalize, block, False)
     local = tuple(part[..., i] for part in local for i in range(4))  # 8 × (..., nc, L + 1)
     totals = tuple(jnp.moveaxis(s[..., -1], -1, 0) for s in local)  # 8 × (nc, ...)
     theta_m, starts = _chunk_starts(theta0, totals, renormalize)
     tail = None
     if M < N:
         rows = slice(M * k, None)
-        tail = blocked_bilinear_tiled(
+        tail = blocked_bilinear(
             algorithm, p[..., rows, :], b[..., rows, :], theta_m, renormalize, block, final
         )
     if final:

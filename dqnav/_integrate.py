@@ -387,9 +387,7 @@ def _blocked(algorithm, p, b, t0, options):
     """
     method, renormalize, _, _, chunk, which, _, block = options
     if method == "scan":
-        return _fused.blocked_bilinear_tiled(
-            algorithm, p, b, t0, renormalize, block, which == "final"
-        )
+        return _fused.blocked_bilinear(algorithm, p, b, t0, renormalize, block, which == "final")
     return _fused.chunked_bilinear(algorithm, p, b, t0, renormalize, block, chunk, which == "final")
 
 
