@@ -726,7 +726,12 @@ def chunked_bilinear(
     if final:
         return theta_m if tail is None else tail
     starts = tuple(jnp.moveaxis(s, 0, -1)[..., None] for s in starts)  # (..., nc, 1)
-    states = _step(starts, tuple(s[..., 1:] for s in local), renormalize)  # (..., nc, L)
+    # θ_start ∘ (local state), not renormalised again: with renormalisation both factors are
+    # unit (the starts by _chunk_starts, the local states by the kernel), so the product is
+    # unit to rounding (|Λ| = 1 ± 2ε, Λ·M = O(ε)) and nothing chains on from it. Renormalising
+    # here made XLA:CPU materialise the products in temporaries: 33–42 ms against 7–9 ms for
+    # this pass over 10⁶ states, a third of the whole run.
+    states = dqmul(starts, tuple(s[..., 1:] for s in local))  # (..., nc, L)
     parts = []
     for j in range(2):
         head = jnp.stack(theta0[4 * j : 4 * j + 4], -1)[..., None, :]

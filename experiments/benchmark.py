@@ -14,12 +14,50 @@ Everything is measured in one run, on the same increments, float64 unless stated
   the bytes per step and a NumPy-copy bandwidth measurement; python-ins (PyPI) as context.
 
 Usage: ``python experiments/benchmark.py`` (fast, a few minutes on 2 cores) or ``--full``
-(B = 10 000 and N = 10⁶ everywhere). Results: ``experiments/results/benchmark[_full].{json,md}``.
+(B = 10 000 and N = 10⁶ everywhere). On Linux the script re-runs itself with XLA:CPU's
+buffers on huge pages, as NumPy's are (``_with_hugepages``; ``--no-hugepages`` to keep glibc's
+default). Results: ``experiments/results/benchmark[_full].{json,md}``.
 """
 
 from __future__ import annotations
 
 import os
+import sys
+
+_THP = "/sys/kernel/mm/transparent_hugepage/enabled"
+_HUGETLB = "glibc.malloc.hugetlb=1"
+
+
+def _with_hugepages():
+    """Re-run this script with XLA:CPU's buffers on transparent huge pages, as NumPy's are.
+
+    NumPy asks the kernel for huge pages (``madvise``) for its large arrays, so the numba
+    comparator's arrays get them, whereas XLA:CPU takes its buffers from glibc's ``malloc``,
+    which does not: on a kernel whose transparent huge pages are in ``madvise`` mode (a
+    common default, this machine's too), every fresh output then costs one page fault per
+    4 KiB (16 000 faults for the 64 MB of states of 1 000 × 1 000 steps; NumPy 552 for
+    640 MB). glibc ≥ 2.35 makes ``malloc`` ask for huge pages too with the start-up tunable
+    ``GLIBC_TUNABLES=glibc.malloc.hugetlb=1``; being read at process start, it takes a
+    re-execution. Both contenders then run with the same page policy. ``--no-hugepages``
+    keeps the default (docs/performance.md gives figures both ways).
+    """
+    if sys.platform != "linux" or "--no-hugepages" in sys.argv:
+        return
+    tunables = os.environ.get("GLIBC_TUNABLES", "")
+    if "glibc.malloc.hugetlb" in tunables:
+        return
+    try:
+        with open(_THP) as f:
+            if "[madvise]" not in f.read():
+                return  # "always": malloc's memory gets huge pages anyway; "never": none can
+    except OSError:
+        return
+    env = dict(os.environ, GLIBC_TUNABLES=":".join(filter(None, (tunables, _HUGETLB))))
+    os.execve(sys.executable, [sys.executable, *sys.argv], env)
+
+
+if __name__ == "__main__":
+    _with_hugepages()  # before anything is imported or allocated
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 
@@ -30,7 +68,6 @@ import math  # noqa: E402
 import platform  # noqa: E402
 import resource  # noqa: E402
 import subprocess  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -330,8 +367,13 @@ def machine():
         numpy=np.__version__,
         devices=[str(d) for d in jax.devices()],
         xla_flags=os.environ.get("XLA_FLAGS", ""),
+        glibc_tunables=os.environ.get("GLIBC_TUNABLES", ""),
         cpu_count=os.cpu_count(),
     )
+    try:
+        info["transparent_hugepage"] = Path(_THP).read_text().strip()
+    except OSError:
+        pass
     try:
         lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
         keep = ("Model name", "CPU(s):", "Thread(s) per core", "L2 cache", "L3 cache", "Flags")
@@ -358,6 +400,11 @@ def main(argv=None):
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--smoke", action="store_true", help="tiny sizes, to check the script")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument(
+        "--no-hugepages",
+        action="store_true",
+        help="keep glibc's default (XLA:CPU buffers on 4 KiB pages; see _with_hugepages)",
+    )
     args = ap.parse_args(argv)
     full = args.full
     batches = [(1000, 1000), (10000, 1000)] if full else [(1000, 1000)]

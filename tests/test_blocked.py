@@ -93,6 +93,12 @@ def test_chunked_blocked_equals_scan():
             got = dqnav.integrate(alg, p, b, th0, method="chunked", chunk=chunk, states=states)
             want = ref.theta if states == "all" else ref.theta[..., -1:]
             _close(got.theta, want, 1e-13)
+            # The fix-up θ_start ∘ (local state) is not renormalised again: it must come out
+            # unit to rounding by itself (|Λ|² = 1, Λ·M = 0 within a few ε, |M| ≈ 4 here).
+            real, dual = np.asarray(got.theta.real), np.asarray(got.theta.dual)
+            eps = np.finfo(np.float64).eps
+            np.testing.assert_allclose(np.sum(real**2, -1), 1.0, rtol=0, atol=8 * eps)
+            np.testing.assert_allclose(np.sum(real * dual, -1), 0.0, rtol=0, atol=32 * eps)
     one = dqnav.integrate(alg, p[0], b[0], th0[0], method="chunked", chunk=6)
     _close(one.theta, ref.theta[0], 1e-13)
 
