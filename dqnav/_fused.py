@@ -142,8 +142,11 @@ def _materialize(xs):
     return tuple(x / one for x in xs)
 
 
+_IDENTITY = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # 1 + s0, component by component
+
+
 def _identity8(shape, dtype):
-    return tuple(jnp.full(shape, e, dtype) for e in (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    return tuple(jnp.full(shape, e, dtype) for e in _IDENTITY)
 
 
 def _step(theta, f, renormalize: bool):
@@ -182,12 +185,11 @@ def chain_scan(
     K = int(checkpoint_every)
     blocks = -(-N // K)
     pad = blocks * K - N
-    ident = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     blocked = tuple(
         jnp.concatenate([f, jnp.full((pad, *f.shape[1:]), e, f.dtype)]).reshape(
             blocks, K, *f.shape[1:]
         )
-        for f, e in zip(factors, ident, strict=True)
+        for f, e in zip(factors, _IDENTITY, strict=True)
     )
 
     @jax.checkpoint
@@ -227,7 +229,6 @@ def chain_chunked(theta0, factors, renormalize: bool, chunk: int, unroll: int = 
     L = max(1, min(int(chunk), N))
     blocks = -(-N // L)
     pad = blocks * L - N
-    ident = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     # (L, blocks, ...): the step within a chunk leads, chunks are a batch axis.
     fs = tuple(
         jnp.swapaxes(
@@ -237,7 +238,7 @@ def chain_chunked(theta0, factors, renormalize: bool, chunk: int, unroll: int = 
             0,
             1,
         )
-        for f, e in zip(factors, ident, strict=True)
+        for f, e in zip(factors, _IDENTITY, strict=True)
     )
     start = _identity8(fs[0].shape[1:], fs[0].dtype)
     local = chain_scan(start, fs, renormalize, None, unroll)  # (L, blocks, ...)
@@ -338,6 +339,20 @@ def scan_bilinear(
 _TILE = 1024
 
 
+def _lanes(size: int, itemsize: int) -> int:
+    """Lanes the kernel runs a tile of ``size`` trajectories on: a few more if the rows of its
+    (…, size) arrays would be a multiple of 2 KiB long.
+
+    The inner loop streams some twenty (size,) rows at once (factors, states, outputs); rows
+    2 or 4 KiB long put all of them at the same offsets modulo the L1 cache's way size, and
+    they evict each other: 512 and 1 024 float64 trajectories (or 1 024 float32) ran 1.5–1.8×
+    slower per step than 520 or 1 040 on this machine. 128 bytes more per row (16 float64 or
+    32 float32 lanes of identity steps, sliced off on output) avoid it.
+    """
+    row = size * itemsize
+    return size + 128 // itemsize if row >= 2048 and row % 2048 == 0 else size
+
+
 def _tiling(Bt: int, tile: int):
     """(size, count, last): ``count`` tiles of ``size`` trajectories, then one of ``last`` ≥ 0.
 
@@ -367,6 +382,7 @@ class _Blocks:
         self.T = max(1, min(int(block), self.N))
         self.nb, self.rem = divmod(self.N, self.T)
         self.renormalize = renormalize
+        self.dtype = p.dtype
         self.size, self.count, self.last = _tiling(self.Bt, int(tile))
 
     def flat(self, x):  # (..., n, 3) → (Bt, n, 3)
@@ -392,12 +408,22 @@ class _Blocks:
             x2, (t0, s0 * self.k, 0), (size, steps * self.k + self.h, x2.shape[2])
         )
 
-    def factors(self, algorithm, xp, xb, steps):
-        """ϑ of the block's steps, 8 × (steps, size), from slabs (size, steps k + h, 3)."""
-        k, h, size = self.k, self.h, xp.shape[0]
+    def lanes(self, size):
+        return _lanes(size, jnp.dtype(self.dtype).itemsize)
 
-        def rows(x):  # rows[a][j] (steps, size): row a + i k of step i; the batch axis last
-            xt = jnp.transpose(x.reshape(size, -1)).reshape(steps * k + h, 3, size)
+    def factors(self, algorithm, xp, xb, steps):
+        """ϑ of the block's steps, 8 × (steps, lanes), from slabs (size, steps k + h, 3).
+
+        Padding lanes (see :func:`_lanes`) get zero increments: their factors are the identity.
+        """
+        k, h, size = self.k, self.h, xp.shape[0]
+        wide = self.lanes(size)
+
+        def rows(x):  # rows[a][j] (steps, lanes): row a + i k of step i; the batch axis last
+            x = x.reshape(size, -1)
+            if wide > size:
+                x = jnp.pad(x, ((0, wide - size), (0, 0)))
+            xt = jnp.transpose(x).reshape(steps * k + h, 3, wide)
             return [
                 [xt[a : a + (steps - 1) * k + 1 : k, j] for j in range(3)] for a in range(h + k)
             ]
@@ -418,9 +444,19 @@ class _Blocks:
         return jax.lax.scan(body, theta, factors)
 
 
-def _slice_batch(xs, t0, size):
-    """Trajectories t0 … t0 + size − 1 of each (Bt, ...) array in xs (the last axis for 2-D)."""
-    return tuple(jax.lax.dynamic_slice_in_dim(x, t0, size, axis=x.ndim - 1) for x in xs)
+def _slice_batch(xs, t0, size, wide=None, fill=None):
+    """Trajectories t0 … t0 + size − 1 of each array in xs, along the last axis.
+
+    With ``wide`` > size, padded to ``wide`` lanes with ``fill[j]`` for xs[j] (default 0).
+    """
+    out = []
+    for j, x in enumerate(xs):
+        y = jax.lax.dynamic_slice_in_dim(x, t0, size, axis=x.ndim - 1)
+        if wide is not None and wide > size:
+            pad = jnp.full((*y.shape[:-1], wide - size), 0 if fill is None else fill[j], y.dtype)
+            y = jnp.concatenate([y, pad], axis=-1)
+        out.append(y)
+    return tuple(out)
 
 
 def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, starts=False):
@@ -447,6 +483,7 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
 
     def one_tile(bufs, t0, size):
         outs, ends, kept = bufs
+        wide = g.lanes(size)
 
         def run(theta, outs, s0, steps):
             """Steps s0 … s0 + steps − 1 (s0 may be traced, steps is static)."""
@@ -456,7 +493,7 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
                 outs = tuple(
                     jax.lax.dynamic_update_slice(
                         o,
-                        jnp.transpose(y.reshape(steps * 4, size)).reshape(size, steps, 4),
+                        jnp.transpose(y.reshape(steps * 4, wide))[:size].reshape(size, steps, 4),
                         (t0, 1 + s0, 0),
                     )
                     for o, y in zip(outs, ys, strict=True)
@@ -467,7 +504,7 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
             new = run(*carry, g.rem + i * T, T)
             return new, (jnp.stack(carry[0]) if starts else None)
 
-        theta = _slice_batch(theta_all, t0, size)
+        theta = _slice_batch(theta_all, t0, size, wide, _IDENTITY)
         # The short block (N mod block steps) runs first, on the freshly made output, so that
         # no dynamic update of the loop's output follows the loop.
         st = []
@@ -478,9 +515,9 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
             (theta, outs), s = jax.lax.scan(scan_body, (theta, outs), jnp.arange(g.nb))
             st.append(s)
         if final:
-            ends = jax.lax.dynamic_update_slice(ends, jnp.stack(theta), (0, t0))
+            ends = jax.lax.dynamic_update_slice(ends, jnp.stack(theta)[:, :size], (0, t0))
         if starts:
-            kept = jax.lax.dynamic_update_slice(kept, jnp.concatenate(st), (0, 0, t0))
+            kept = jax.lax.dynamic_update_slice(kept, jnp.concatenate(st)[..., :size], (0, 0, t0))
         return outs, ends, kept
 
     outs, ends, kept = g.tiles(one_tile, (outs, ends, kept))
@@ -608,11 +645,17 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
         states = flat_states(saved)
         gtheta = tuple(jnp.zeros((Bt,), dtype) for _ in range(8))
 
-    def rows8(pair, t0, size, start, steps):  # rows start … start + steps − 1, (steps, size)
+    def rows8(pair, t0, size, start, steps, unit=False):  # rows start … start + steps − 1
+        """8 × (steps, lanes); padding lanes hold the identity (``unit``: states) or 0."""
         comps = []
-        for o in pair:
+        wide = g.lanes(size)
+        for part, o in enumerate(pair):
             y = jax.lax.dynamic_slice(o, (t0, start, 0), (size, steps, 4))
-            y = jnp.transpose(y.reshape(size, steps * 4)).reshape(steps, 4, size)
+            if wide > size:  # identity states keep N and its vjp finite there; cotangents 0
+                e = jnp.asarray(_IDENTITY[4 * part : 4 * part + 4] if unit else (0.0,) * 4)
+                pad = jnp.broadcast_to(e.astype(y.dtype), (wide - size, steps, 4))
+                y = jnp.concatenate([y, pad])
+            y = jnp.transpose(y.reshape(wide, steps * 4)).reshape(steps, 4, wide)
             comps.extend(y[:, j] for j in range(4))
         return _materialize(comps)
 
@@ -626,7 +669,7 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
             _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
             xs = (factors,)
         else:
-            both = rows8(states, t0, size, s0, steps + 1)  # θ before and after each step
+            both = rows8(states, t0, size, s0, steps + 1, unit=True)  # θ before and after each step
             prev, go = tuple(x[:-1] for x in both), rows8(gout, t0, size, 1 + s0, steps)
             if renormalize:  # the states' cotangents pulled back through N, vectorised
                 go = _normalize_vjp(tuple(x[1:] for x in both), go)
@@ -650,14 +693,15 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
 
     def one_tile(carry, t0, size):
         gt, galg, gp, gb = carry
+        wide = g.lanes(size)
         if final:  # saved: θ at the start of the short block (if any), then of each block
-            start = lambda i: tuple(  # noqa: E731
-                jax.lax.dynamic_slice(saved, (i, 0, t0), (1, 8, size))[0]
+            start = lambda i: _slice_batch(  # noqa: E731
+                tuple(jax.lax.dynamic_slice_in_dim(saved, i, 1)[0]), t0, size, wide, _IDENTITY
             )
         else:
             start = lambda i: None  # noqa: E731
         first = 1 if g.rem else 0
-        c = (_slice_batch(gt, t0, size), galg, gp, gb)
+        c = (_slice_batch(gt, t0, size, wide), galg, gp, gb)
         if g.nb:
 
             def scan_body(c, i):
@@ -667,7 +711,9 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
         if g.rem:
             c = back(c, t0, size, 0, g.rem, start(0))
         gth, galg, gp, gb = c
-        gt = tuple(jax.lax.dynamic_update_slice(u, v, (t0,)) for u, v in zip(gt, gth, strict=True))
+        gt = tuple(
+            jax.lax.dynamic_update_slice(u, v[:size], (t0,)) for u, v in zip(gt, gth, strict=True)
+        )
         return gt, galg, gp, gb
 
     galg = jax.tree_util.tree_map(jnp.zeros_like, algorithm)

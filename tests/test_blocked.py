@@ -308,3 +308,49 @@ def test_batch_tiles_equal_one_tile(batch, tile):
         want = jax.tree_util.tree_leaves(grad(alg.C, p, b, t0, final, 1024))
         for g, r in zip(got, want, strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-13)
+
+
+def test_padding_lanes():
+    """Tiles of 256 float64 trajectories (rows of 2 KiB) run on 16 extra lanes of identity steps.
+
+    Two such tiles (batch 2 × 256, tile 256): forward against the two-stage path, gradients
+    of all states and of the final state against autodiff of the two-stage path. The padding
+    lanes must neither leak into the outputs nor into the cotangents.
+    """
+    from dqnav import _fused
+
+    assert _fused._lanes(256, 8) == 272 and _fused._lanes(1000, 8) == 1000
+    assert _fused._lanes(512, 4) == 544 and _fused._lanes(256, 4) == 256
+    alg = HISTORY_CROSS
+    batch, N = (2, 256), 21
+    p, b = _increments(alg, batch, N, seed=13)
+    th0 = _theta0(batch)
+    t0 = tuple(th0.real[..., i] for i in range(4)) + tuple(th0.dual[..., i] for i in range(4))
+    rng = np.random.default_rng(14)
+
+    def blocked(C, p, b, t0, final):
+        out = _fused.blocked_bilinear(dqnav.bilinear(2, C, 2), p, b, t0, True, 8, final, 256)
+        if final:
+            return jnp.stack(out, -1)[..., None, :]
+        return jnp.concatenate(out, -1)
+
+    def two_stage(C, p, b, t0, final):
+        th = dqnav.DualQuaternion(jnp.stack(t0[:4], -1), jnp.stack(t0[4:], -1))
+        traj = dqnav.integrate(dqnav.bilinear(2, C, 2), p, b, th, block=None)
+        out = jnp.concatenate([traj.theta.real, traj.theta.dual], -1)
+        return out[..., -1:, :] if final else out
+
+    C = jnp.asarray(alg.C)
+    for final in (False, True):
+        got = jax.jit(blocked, static_argnums=4)(C, p, b, t0, final)
+        want = jax.jit(two_stage, static_argnums=4)(C, p, b, t0, final)
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=0, atol=1e-14)
+        w = jnp.asarray(rng.normal(size=want.shape))
+        grads = [
+            jax.jit(jax.grad(lambda *a, f=f: jnp.sum(f(*a, final) * w), (0, 1, 2, 3)))(C, p, b, t0)
+            for f in (blocked, two_stage)
+        ]
+        for g, r in zip(*map(jax.tree_util.tree_leaves, grads), strict=True):
+            scale = float(np.abs(np.asarray(r)).max())
+            assert scale > 0
+            np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-12 * scale)
