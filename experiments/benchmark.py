@@ -521,7 +521,9 @@ def markdown(res):
         f"Machine: {m.get('Model name', '?')}, {m.get('CPU(s)', m.get('cpu_count'))} CPUs "
         f"({m.get('Flags', '')}); L2 {m.get('L2 cache', '?')}, L3 {m.get('L3 cache', '?')}. "
         f"Python {m['python']}, jax {m['jax']}, numba {m['numba']}, numpy {m['numpy']}; "
-        f"JAX devices: {len(m['devices'])} CPU ({m['xla_flags']}). Load average at start "
+        f"JAX devices: {len(m['devices'])} CPU ({m['xla_flags']}); transparent huge pages "
+        f"{m.get('transparent_hugepage', '?')}, GLIBC_TUNABLES="
+        f"'{m.get('glibc_tunables', '')}' (see _with_hugepages). Load average at start "
         f"{m.get('load_average_at_start')}, at end {m.get('load_average_at_end')} "
         "(the machine is shared: expect noise).",
         "",

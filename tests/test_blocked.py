@@ -347,7 +347,9 @@ def test_padding_lanes():
         np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=0, atol=1e-14)
         w = jnp.asarray(rng.normal(size=want.shape))
         grads = [
-            jax.jit(jax.grad(lambda *a, f=f: jnp.sum(f(*a, final) * w), (0, 1, 2, 3)))(C, p, b, t0)
+            jax.jit(
+                jax.grad(lambda *a, f=f, fin=final, w=w: jnp.sum(f(*a, fin) * w), (0, 1, 2, 3))
+            )(C, p, b, t0)
             for f in (blocked, two_stage)
         ]
         for g, r in zip(*map(jax.tree_util.tree_leaves, grads), strict=True):
