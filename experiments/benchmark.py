@@ -398,7 +398,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--full", action="store_true", help="B = 1000 and 10 000, N = 10^6")
     ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--smoke", action="store_true", help="tiny sizes, to check the script")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="tiny sizes and k = 2 only, to check the script (the test suite runs it)",
+    )
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument(
         "--no-hugepages",
@@ -415,6 +419,8 @@ def main(argv=None):
         batches, N_long, N_numpy, reps = [(64, 100)], 4000, 50, 1
     rng = np.random.default_rng(0)
     algs = {"k=2": dqnav.lebedev(2, 1, 0, 2, 1), "k=4": dqnav.lebedev(4, 2, 0, 4, 2)}
+    if args.smoke:  # the k = 4 rows run the same code: one algorithm checks the script
+        del algs["k=4"]
     res = dict(machine=machine(), full=full, rows=[], checks={})
     bw = copy_bandwidth()
     res["copy_bandwidth_GBps"] = bw / 1e9

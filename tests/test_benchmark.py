@@ -45,7 +45,7 @@ def test_benchmark_smoke_run(tmp_path):
         assert contender in whats, contender
     assert all(row["steps_per_s"] > 0 for row in res["rows"])
     # dqnav, numba and NumPy compute the same states from the same increments
-    assert len(res["checks"]) >= 20
+    assert len(res["checks"]) >= 10  # k = 2 only in a smoke run
     for name, diff in res["checks"].items():
         assert diff < (1e-6 if "float32" in name else 1e-13), (name, diff)
     assert res["copy_bandwidth_GBps"] > 0

@@ -268,45 +268,44 @@ def test_one_scan_checkpoint_padding_with_history_cross():
         _close(got, ref, 1e-14)
 
 
-@pytest.mark.parametrize("batch,tile", [((7,), 3), ((2, 3), 2)], ids=["last-tile", "whole-tiles"])
-def test_batch_tiles_equal_one_tile(batch, tile):
-    """Tiles of the batch (2 × 3 + 1 and 3 × 2 trajectories) against the batch as one tile.
+def test_batch_tiles_equal_one_tile():
+    """A batch of 7 in tiles of 3 (two whole tiles in a loop, then one of 1) against one tile.
 
-    The default tile is 1 024 trajectories, more than any other test here runs; these cut
-    small batches into tiles to check the tile offsets of the reads, of the in-place writes
+    The default tile is 1 024 trajectories, more than any other test here runs; this cuts a
+    small batch into tiles to check the tile offsets of the reads, of the in-place writes
     into the one output, of θ₀ and θ_N, of the block starts kept for the final-state adjoint,
     and of the adjoint's cotangents. Forward: the two-stage path; gradients: one tile.
     """
     from dqnav import _fused
 
     alg = HISTORY_CROSS
-    N = 21  # block 8: two whole blocks and a short one of 5
+    batch, N = (7,), 21  # block 8: two whole blocks and a short one of 5
     p, b = _increments(alg, batch, N, seed=11)
     th0 = _theta0(batch)
     t0 = tuple(th0.real[..., i] for i in range(4)) + tuple(th0.dual[..., i] for i in range(4))
     w = jnp.asarray(np.random.default_rng(12).normal(size=(*batch, N + 1, 8)))
 
     def run(C, p, b, t0, final, tile):
-        return _fused.blocked_bilinear(dqnav.bilinear(2, C, 2), p, b, t0, True, 8, final, tile)
+        out = _fused.blocked_bilinear(dqnav.bilinear(2, C, 2), p, b, t0, True, 8, final, tile)
+        return jnp.stack(out, -1)[..., None, :] if final else jnp.concatenate(out, -1)
 
     def loss(C, p, b, t0, final, tile):
-        out = run(C, p, b, t0, final, tile)
-        if final:
-            return sum(jnp.sum(x * w[..., -1, j]) for j, x in enumerate(out))
-        return jnp.sum(jnp.concatenate(out, -1) * w)
+        return jnp.sum(run(C, p, b, t0, final, tile) * (w[..., -1:, :] if final else w))
+
+    @jax.jit
+    def everything(C, p, b, t0):
+        grad = jax.grad(loss, (0, 1, 2, 3))
+        return [run(C, p, b, t0, final, 3) for final in (False, True)], [
+            [grad(C, p, b, t0, final, tile) for tile in (3, 1024)] for final in (False, True)
+        ]
 
     ref = dqnav.integrate(alg, p, b, th0, block=None).theta
-    real, dual = run(alg.C, p, b, t0, False, tile)
-    _close(dqnav.DualQuaternion(real, dual), ref, 1e-14)
-    end = run(alg.C, p, b, t0, True, tile)
-    _close(
-        dqnav.DualQuaternion(jnp.stack(end[:4], -1), jnp.stack(end[4:], -1)), ref[..., -1], 1e-14
-    )
-    grad = jax.jit(jax.grad(loss, (0, 1, 2, 3)), static_argnums=(4, 5))
-    for final in (False, True):
-        got = jax.tree_util.tree_leaves(grad(alg.C, p, b, t0, final, tile))
-        want = jax.tree_util.tree_leaves(grad(alg.C, p, b, t0, final, 1024))
-        for g, r in zip(got, want, strict=True):
+    ref = np.concatenate([np.asarray(ref.real), np.asarray(ref.dual)], -1)
+    (states, end), grads = everything(alg.C, p, b, t0)
+    np.testing.assert_allclose(np.asarray(states), ref, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(end), ref[..., -1:, :], rtol=0, atol=1e-14)
+    for tiled, one in grads:
+        for g, r in zip(*map(jax.tree_util.tree_leaves, (tiled, one)), strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-13)
 
 
