@@ -337,6 +337,11 @@ def scan_bilinear(
 # states) is then a few hundred kB and stays in a core's L2; 10 000 trajectories at once
 # spilled to L3 and ran 2.6× slower per step on XLA:CPU.
 _TILE = 1024
+# Windows of at least this many rows compute φ° once into memory (``_materialize``) rather
+# than inside each of the four m_j that use it: measured 1.15–1.4× faster for k = 4 (four
+# rows, six cross-product pairs), but 0.8× for two- and three-row windows, where XLA's
+# recomputation is cheaper than the extra pass.
+_MATERIALIZE_PHI0_FROM = 4
 
 
 def _lanes(size: int, itemsize: int) -> int:
@@ -429,7 +434,10 @@ class _Blocks:
             ]
 
         C = jnp.asarray(algorithm.C).astype(xp.dtype)
-        return exp_dual(*_bilinear_phi(C - C.T, k, h, rows(xp), rows(xb)))
+        phi, phi0 = _bilinear_phi(C - C.T, k, h, rows(xp), rows(xb))
+        if h + k >= _MATERIALIZE_PHI0_FROM:
+            phi0 = _materialize(phi0)
+        return exp_dual(phi, phi0)
 
     def step(self, theta, f):
         return _step(theta, f, self.renormalize)
