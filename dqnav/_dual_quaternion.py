@@ -18,26 +18,25 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import check_batch_shapes, check_last_axis
-from ._quaternion import _qmul_components, cross, exp_rotation, log_rotation, qconj, qmul
-
-
-def _components(q):
-    return q if isinstance(q, tuple) else tuple(q[..., i] for i in range(4))
-
-
-def _conj_components(q):
-    q0, q1, q2, q3 = _components(q)
-    return (q0, -q1, -q2, -q3)
+from ._quaternion import (
+    _components,
+    _conj_components,
+    _qmul_components,
+    cross,
+    exp_rotation,
+    log_rotation,
+    qconj,
+    qmul,
+)
 
 
 def _twice_vect(a, b):
-    """2 vect(a ∘ b), (..., 3), from quaternions or 4-tuples of components.
+    """2 vect(a ∘ b), (..., 3), from 4-tuples of components.
 
     Only the vector part is formed and stacked: the whole product sliced afterwards made the
     gradient of a loss of W_I over 10⁶ states 2.4× slower (XLA pads each slice's cotangent).
     """
-    v = _qmul_components(_components(a), _components(b))[1:]
-    return 2.0 * jnp.stack(v, axis=-1)
+    return 2.0 * jnp.stack(_qmul_components(a, b)[1:], axis=-1)
 
 
 __all__ = [
@@ -151,11 +150,11 @@ class DualQuaternion:
 
     def velocity_I(self) -> jax.Array:
         """W_I = 2 vect(M ∘ Λ̄) (1.4), shape (..., 3)."""
-        return _twice_vect(self.dual, _conj_components(self.real))
+        return _twice_vect(_components(self.dual), _conj_components(_components(self.real)))
 
     def velocity_E(self) -> jax.Array:
         """W_E = 2 vect(Λ̄ ∘ M) (1.4), shape (..., 3)."""
-        return _twice_vect(_conj_components(self.real), self.dual)
+        return _twice_vect(_conj_components(_components(self.real)), _components(self.dual))
 
     @property
     def shape(self) -> tuple[int, ...]:

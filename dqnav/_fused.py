@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from ._coning import Bilinear
-from ._quaternion import _COS_HALF, _EXP_SERIES_BELOW, _SINC_HALF, _series
+from ._quaternion import _COS_HALF, _EXP_SERIES_BELOW, _SINC_HALF, _conj_components, _series
 from ._quaternion import _qmul_components as _qmul
 
 __all__ = [
@@ -596,7 +596,7 @@ def _swap(x):
 
 def _conj(x):
     """Quaternion conjugate of both parts: Λ̄ + s M̄."""
-    return (x[0], -x[1], -x[2], -x[3], x[4], -x[5], -x[6], -x[7])
+    return (*_conj_components(x[:4]), *_conj_components(x[4:]))
 
 
 def _right_adjoint(f, lam):

@@ -52,8 +52,18 @@ def qmul(a, b):
     check_batch_shapes(a=a.shape[:-1], b=b.shape[:-1])
     # Written out on components, stacked once: XLA fuses this into one pass, where the
     # slice / sum / cross / concatenate form ran several times slower inside reductions.
-    comps = _qmul_components(tuple(a[..., i] for i in range(4)), tuple(b[..., i] for i in range(4)))
-    return jnp.stack(comps, axis=-1)
+    return jnp.stack(_qmul_components(_components(a), _components(b)), axis=-1)
+
+
+def _components(q):
+    """The four components of quaternions (..., 4) as a tuple of (...) arrays."""
+    return tuple(q[..., i] for i in range(4))
+
+
+def _conj_components(q):
+    """Quaternion conjugate on a 4-tuple of components."""
+    q0, q1, q2, q3 = q
+    return (q0, -q1, -q2, -q3)
 
 
 def _qmul_components(a, b):
@@ -71,7 +81,7 @@ def _qmul_components(a, b):
 def qconj(q):
     """Quaternion conjugate ``q̄`` (negated vector part), shape (..., 4)."""
     q = check_last_axis(q, 4, "q")
-    return jnp.stack([q[..., 0], -q[..., 1], -q[..., 2], -q[..., 3]], axis=-1)
+    return jnp.stack(_conj_components(_components(q)), axis=-1)
 
 
 def _pure(v):
