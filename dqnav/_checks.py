@@ -76,19 +76,36 @@ def float_dtype(*xs):
 
 
 def check_finite(x, name: str):
-    """Refuse NaN or infinite values: eagerly when concrete, via checkify when traced."""
+    """Refuse NaN or infinite values: eagerly when concrete, via checkify when traced.
+
+    A global ``jax.Array`` of a multi-process run (not fully addressable) is checked shard by
+    shard: each process checks the data it holds, with no communication.
+    """
     x = jnp.asarray(x)
     if is_concrete(x):
-        bad = ~np.isfinite(np.asarray(x))
-        if bad.any():
-            where = np.argwhere(bad)[0].tolist()
-            raise ValueError(
-                f"{name} contains NaN or infinite values ({int(bad.sum())} entries, "
-                f"first at index {where}); dqnav refuses non-finite data"
-            )
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            for shard in x.addressable_shards:
+                start = [s.start or 0 for s in shard.index]
+                _refuse_non_finite(np.asarray(shard.data), name, start)
+        else:
+            _refuse_non_finite(np.asarray(x), name)
     elif _FUNCTIONALIZED.get():
         checkify.check(jnp.all(jnp.isfinite(x)), f"{name} contains NaN or infinite values")
     return x
+
+
+def _refuse_non_finite(values, name: str, start=None):
+    """Raise naming the first non-finite entry of ``values`` (at global index start + i)."""
+    bad = ~np.isfinite(values)
+    if bad.any():
+        where = np.argwhere(bad)[0]
+        if start is not None:
+            where = where + np.asarray(start)
+        raise ValueError(
+            f"{name} contains NaN or infinite values ({int(bad.sum())} entries"
+            f"{'' if start is None else ' in this process’s shards'}, first at index "
+            f"{where.tolist()}); dqnav refuses non-finite data"
+        )
 
 
 def check_positive(x, name: str):

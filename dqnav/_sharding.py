@@ -4,7 +4,12 @@ Every trajectory of a batch is independent, so the batch axis is split over the 
 each device integrates its share; XLA's SPMD partitioner needs no communication at all. The
 same code runs on one CPU, on several GPUs, and on several hosts under JAX's distributed
 runtime (``jax.distributed.initialize()``; then pass global ``jax.Array`` inputs, e.g. built by
-``jax.make_array_from_process_local_data``, and a mesh over ``jax.devices()``).
+``jax.make_array_from_process_local_data``, and a mesh over ``jax.devices()``). Each process
+checks the increments it holds (a NaN raises in that process, at its global index) and gets
+its shards of the states; a loss summed over the batch is an all-reduce, so its gradient is
+the same in every process. Tested with two processes on one host
+(``tests/test_sharding.py``); on CPU, cross-process computations need
+``jax.config.update("jax_cpu_collectives_implementation", "gloo")``.
 """
 
 from __future__ import annotations

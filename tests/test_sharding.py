@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -94,3 +95,124 @@ def test_sharded_in_process_and_validation():
         dqnav.integrate_sharded(alg, p, b, mesh=dqnav.batch_mesh(), devices=[])
     with pytest.raises(ValueError, match="NaN"):
         dqnav.integrate_sharded(alg, p.at[0, 0, 0].set(jnp.nan), b)
+
+
+DISTRIBUTED_WORKER = textwrap.dedent(
+    """
+    import os, sys
+    pid, port, out = int(sys.argv[1]), sys.argv[2], sys.argv[3]
+    os.environ.pop("XLA_FLAGS", None)  # one CPU device per process
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(f"localhost:{port}", num_processes=2, process_id=pid)
+    import jax.numpy as jnp
+    import numpy as np
+    from jax.sharding import NamedSharding, PartitionSpec as P
+    import dqnav
+
+    assert len(jax.devices()) == 2 and len(jax.local_devices()) == 1
+    alg = dqnav.lebedev(2, 1, 0, 2, 1)
+    rng = np.random.default_rng(3)  # the same data in both processes; each keeps its rows
+    B, N = 6, 20
+    p = rng.normal(size=(B, 2 * N, 3)) * 0.05
+    b = rng.normal(size=(B, 2 * N, 3)) * 0.5
+    mesh = dqnav.batch_mesh()  # over jax.devices(): both processes' devices
+    sharding = NamedSharding(mesh, P("batch"))
+    mine = slice(3 * pid, 3 * pid + 3)
+    glob = lambda x: jax.make_array_from_process_local_data(sharding, x[mine])
+    th0 = dqnav.DualQuaternion.from_attitude_velocity(
+        dqnav.exp_rotation(np.array([0.1, 0.2, 0.3])), np.array([1.0, 0.0, 2.0]))
+    th0 = jax.tree_util.tree_map(lambda x: glob(np.broadcast_to(np.asarray(x), (B, 4))), th0)
+    res = {}
+    traj = dqnav.integrate_sharded(alg, glob(p), glob(b), th0, mesh=mesh)
+    assert not traj.theta.real.is_fully_addressable
+    for name in ("real", "dual"):
+        (shard,) = getattr(traj.theta, name).addressable_shards
+        res[f"{name}_rows"] = np.arange(B)[shard.index[0]]
+        res[name] = np.asarray(shard.data)
+
+    def loss(C, p, b):  # a sum over the global batch: an all-reduce across the processes
+        tr = dqnav.integrate_sharded(dqnav.bilinear(2, C), p, b, mesh=mesh)
+        return jnp.sum(tr.velocity_I ** 2)
+
+    res["grad"] = np.asarray(jax.jit(jax.grad(loss))(jnp.asarray(alg.C), glob(p), glob(b)))
+    # Host arrays (the same in every process) of a batch the mesh does not divide: padded.
+    res["odd_dual"] = np.asarray(dqnav.integrate_sharded(alg, p[:5], b[:5]).theta.dual)
+    # A NaN in the rows process 1 holds is refused there, at its global index.
+    if pid == 1:
+        bad = p.copy()
+        bad[4, 7, 2] = np.nan
+        try:
+            dqnav.integrate_sharded(alg, glob(bad), glob(b), mesh=mesh)
+        except ValueError as e:
+            res["error"] = str(e)
+    np.savez(out, **res)
+    jax.distributed.shutdown()
+    """
+)
+
+
+@pytest.mark.slow
+def test_two_processes_under_jax_distributed_match_one(tmp_path):
+    """Two processes on this host, one CPU device each, under ``jax.distributed``.
+
+    Global arrays in (``jax.make_array_from_process_local_data``), each process's shard of
+    the states out, a gradient through the all-reduce of a batch loss, host arrays padded to
+    the mesh, and a NaN refused by the process holding it, at its global index.
+    """
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    script = tmp_path / "worker.py"
+    script.write_text(DISTRIBUTED_WORKER)
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    outs = [tmp_path / f"out{i}.npz" for i in range(2)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(script), str(i), str(port), str(outs[i])],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    try:
+        # References in this process while the workers run: the reference path (quaternion
+        # arrays, autodiff), independent of the kernels the workers shard.
+        alg = dqnav.lebedev(2, 1, 0, 2, 1)
+        rng = np.random.default_rng(3)
+        p = jnp.asarray(rng.normal(size=(6, 40, 3)) * 0.05)
+        b = jnp.asarray(rng.normal(size=(6, 40, 3)) * 0.5)
+        th0 = dqnav.DualQuaternion.from_attitude_velocity(
+            dqnav.exp_rotation(jnp.array([0.1, 0.2, 0.3])), jnp.array([1.0, 0.0, 2.0])
+        )
+        th0 = dqnav.DualQuaternion(*(jnp.broadcast_to(x, (6, 4)) for x in (th0.real, th0.dual)))
+        ref = dqnav.integrate(alg, p, b, th0, fused=False).theta
+
+        def loss(C):
+            traj = dqnav.integrate(dqnav.bilinear(2, C), p, b, fused=False)
+            return jnp.sum(traj.velocity_I**2)
+
+        g = np.asarray(jax.grad(loss)(jnp.asarray(alg.C)))
+        odd = np.asarray(dqnav.integrate(alg, p[:5], b[:5], fused=False).theta.dual)
+        logs = [proc.communicate(timeout=300)[0] for proc in procs]
+    finally:
+        for proc in procs:
+            proc.kill()
+    for proc, log in zip(procs, logs, strict=True):
+        assert proc.returncode == 0, log[-3000:]
+
+    res = [np.load(o) for o in outs]
+    assert sorted(np.concatenate([r["real_rows"] for r in res]).tolist()) == list(range(6))
+    for r in res:
+        for name in ("real", "dual"):
+            want = np.asarray(getattr(ref, name))[r[f"{name}_rows"]]
+            np.testing.assert_allclose(r[name], want, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(r["grad"], g, rtol=1e-12, atol=1e-12 * np.abs(g).max())
+        np.testing.assert_allclose(r["odd_dual"], odd, rtol=0, atol=1e-14)
+    assert "error" not in res[0]
+    assert "NaN" in str(res[1]["error"]) and "[4, 7, 2]" in str(res[1]["error"])
