@@ -284,27 +284,32 @@ def test_batch_tiles_equal_one_tile():
     th0 = _theta0(batch)
     t0 = tuple(th0.real[..., i] for i in range(4)) + tuple(th0.dual[..., i] for i in range(4))
     w = jnp.asarray(np.random.default_rng(12).normal(size=(*batch, N + 1, 8)))
+    w_last = w.at[..., :-1, :].set(0.0)  # weighs θ_N only: the final-state loss, from all states
 
     def run(C, p, b, t0, final, tile):
         out = _fused.blocked_bilinear(dqnav.bilinear(2, C, 2), p, b, t0, True, 8, final, tile)
         return jnp.stack(out, -1)[..., None, :] if final else jnp.concatenate(out, -1)
 
-    def loss(C, p, b, t0, final, tile):
-        return jnp.sum(run(C, p, b, t0, final, tile) * (w[..., -1:, :] if final else w))
+    def grad(final, tile):  # one compiled program each, w an argument
+        def loss(C, p, b, t0, w):
+            return jnp.sum(run(C, p, b, t0, final, tile) * (w[..., -1:, :] if final else w))
 
-    @jax.jit
-    def everything(C, p, b, t0):
-        grad = jax.grad(loss, (0, 1, 2, 3))
-        return [run(C, p, b, t0, final, 3) for final in (False, True)], [
-            [grad(C, p, b, t0, final, tile) for tile in (3, 1024)] for final in (False, True)
-        ]
+        return jax.jit(jax.grad(loss, (0, 1, 2, 3)))
 
     ref = dqnav.integrate(alg, p, b, th0, block=None).theta
     ref = np.concatenate([np.asarray(ref.real), np.asarray(ref.dual)], -1)
-    (states, end), grads = everything(alg.C, p, b, t0)
+    states, end = jax.jit(lambda *a: [run(*a, final, 3) for final in (False, True)])(
+        alg.C, p, b, t0
+    )
     np.testing.assert_allclose(np.asarray(states), ref, rtol=0, atol=1e-14)
     np.testing.assert_allclose(np.asarray(end), ref[..., -1:, :], rtol=0, atol=1e-14)
-    for tiled, one in grads:
+    # Tiled gradients against one tile; the final-state adjoint (block starts kept) against
+    # the one-tile gradient of all states weighed by w_last.
+    one_tile = grad(False, 1024)
+    for tiled, one in (
+        (grad(False, 3)(alg.C, p, b, t0, w), one_tile(alg.C, p, b, t0, w)),
+        (grad(True, 3)(alg.C, p, b, t0, w), one_tile(alg.C, p, b, t0, w_last)),
+    ):
         for g, r in zip(*map(jax.tree_util.tree_leaves, (tiled, one)), strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-13)
 
@@ -340,16 +345,22 @@ def test_padding_lanes():
         return out[..., -1:, :] if final else out
 
     C = jnp.asarray(alg.C)
+    want = jax.jit(two_stage, static_argnums=4)(C, p, b, t0, False)
+    w = jnp.asarray(rng.normal(size=want.shape))
+    w_last = w.at[..., :-1, :].set(0.0)  # weighs θ_N only: the final-state loss, from all states
+    ref_grad = jax.jit(
+        jax.grad(lambda C, p, b, t0, w: jnp.sum(two_stage(C, p, b, t0, False) * w), (0, 1, 2, 3))
+    )
     for final in (False, True):
         got = jax.jit(blocked, static_argnums=4)(C, p, b, t0, final)
-        want = jax.jit(two_stage, static_argnums=4)(C, p, b, t0, final)
-        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=0, atol=1e-14)
-        w = jnp.asarray(rng.normal(size=want.shape))
+        want_f = want[..., -1:, :] if final else want
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want_f), rtol=0, atol=1e-14)
+        wf = w[..., -1:, :] if final else w
         grads = [
             jax.jit(
-                jax.grad(lambda *a, f=f, fin=final, w=w: jnp.sum(f(*a, fin) * w), (0, 1, 2, 3))
-            )(C, p, b, t0)
-            for f in (blocked, two_stage)
+                jax.grad(lambda *a, fin=final, wf=wf: jnp.sum(blocked(*a, fin) * wf), (0, 1, 2, 3))
+            )(C, p, b, t0),
+            ref_grad(C, p, b, t0, w_last if final else w),
         ]
         for g, r in zip(*map(jax.tree_util.tree_leaves, grads), strict=True):
             scale = float(np.abs(np.asarray(r)).max())
