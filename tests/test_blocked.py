@@ -279,7 +279,9 @@ def test_batch_tiles_equal_one_tile():
     from dqnav import _fused
 
     alg = HISTORY_CROSS
-    batch, N = (7,), 21  # block 8: two whole blocks and a short one of 5
+    # Block 8, three whole blocks: a short block would compile a second copy of the block body
+    # in every tile path (the short block's offsets are the single-tile tests' business).
+    batch, N = (7,), 24
     p, b = _increments(alg, batch, N, seed=11)
     th0 = _theta0(batch)
     t0 = tuple(th0.real[..., i] for i in range(4)) + tuple(th0.dual[..., i] for i in range(4))
@@ -326,7 +328,7 @@ def test_padding_lanes():
     assert _fused._lanes(256, 8) == 272 and _fused._lanes(1000, 8) == 1000
     assert _fused._lanes(512, 4) == 544 and _fused._lanes(256, 4) == 256
     alg = HISTORY_CROSS
-    batch, N = (2, 256), 21
+    batch, N = (2, 256), 24  # whole blocks of 8 (fewer programs to compile)
     p, b = _increments(alg, batch, N, seed=13)
     th0 = _theta0(batch)
     t0 = tuple(th0.real[..., i] for i in range(4)) + tuple(th0.dual[..., i] for i in range(4))
