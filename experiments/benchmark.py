@@ -301,12 +301,6 @@ def best_of_interleaved(fns, reps):
     return best
 
 
-def compiled_call(f, args):
-    """jit(f) compiled for ``args``, as a zero-argument callable (for alternate timing)."""
-    c = jax.jit(f).lower(*args).compile()
-    return lambda: c(*args)
-
-
 def alternate(res, name, shape, steps, contenders, reps):
     """Headline ratios again, numba and dqnav contenders timed alternately in one loop.
 
@@ -327,7 +321,11 @@ def alternate(res, name, shape, steps, contenders, reps):
 
 
 def time_jax(f, args, steps, reps):
-    """Compile time, best run time and XLA's memory figures of jit(f)(*args)."""
+    """Compile time, best run time and XLA's memory figures of jit(f)(*args).
+
+    Returns (figures, output, call): ``call`` runs the compiled program again (zero arguments),
+    for the alternate timing, so that nothing is compiled twice.
+    """
     t0 = time.perf_counter()
     compiled = jax.jit(f).lower(*args).compile()
     compile_s = time.perf_counter() - t0
@@ -343,9 +341,10 @@ def time_jax(f, args, steps, reps):
             + mem.temp_size_in_bytes
             - mem.alias_size_in_bytes
         )
-    return dict(
+    figures = dict(
         compile_s=compile_s, run_s=run_s, steps=steps, steps_per_s=steps / run_s, peak_bytes=peak
-    ), out
+    )
+    return figures, out, lambda: compiled(*args)
 
 
 def states8(theta):
@@ -449,6 +448,7 @@ def main(argv=None):
         mesh=mesh,
         bw=bw,
         N_numpy=N_numpy,
+        smoke=args.smoke,
         N_long=N_long,
     )
     for name, alg in algs.items():
@@ -606,17 +606,30 @@ def timed_row(row, checks, f, args, *, alg, what, shape, steps, reps, nb_rate, c
     """Time jit(f)(*args), record its row with the ratio to numba, and its agreement check.
 
     ``check`` is ``(key, compare)``: ``checks[key] = compare(out)`` on the program's output.
+    Returns the compiled program as a zero-argument callable (see :func:`time_jax`).
     """
-    r, out = time_jax(f, args, steps, reps)
+    r, out, call = time_jax(f, args, steps, reps)
     if check is not None:
         key, compare = check
         checks[key] = compare(out)
     del out
     row(alg=alg, what=what, shape=shape, ratio_to_numba=r["steps_per_s"] / nb_rate, **r)
-    return r
+    return call
 
 
-def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_long):
+# Rows a --smoke run leaves out: the same code of this script as rows it keeps, with another
+# dqnav option (the suite tests those options; the smoke run checks the script).
+_SMOKE_SKIPS = (
+    "dqnav integrate, vmap",
+    "dqnav integrate block=None (two-stage path)",
+    "dqnav integrate one_scan=True (whole step in one scan)",
+    "dqnav integrate one_scan=True, states='final'",
+)
+
+
+def bench_batch(
+    name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_long, smoke=False
+):
     """One batch B × N: numba, NumPy, dqnav (batched, vmap, reference, sharded, float32, grad)."""
     k, h = alg.k, alg.history
     n = h + k * N
@@ -687,6 +700,7 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
     def final_state(out):
         return float(np.abs(states8(out)[:, -1] - numba_run[:, -1]).max())
 
+    calls = {}
     for label, f in (
         ("dqnav integrate, batched call", lambda p, b: dqnav.integrate(alg, p, b).theta),
         ("dqnav integrate, vmap", jax.vmap(lambda p, b: dqnav.integrate(alg, p, b).theta)),
@@ -703,18 +717,18 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
             lambda p, b: dqnav.integrate(alg, p, b, fused=False).theta,
         ),
     ):
-        if "reference" in label and B > 1000:
+        if ("reference" in label and B > 1000) or (smoke and label in _SMOKE_SKIPS):
             continue
         check = (
             (f"{name} dqnav vs numba max|diff| {B}x{N}", all_states) if "batched" in label else None
         )
-        bench(f, (pj, bj), what=label, check=check)
+        calls[label] = bench(f, (pj, bj), what=label, check=check)
     # The sharded rows take the increments already placed on the mesh (as a tuning loop would
     # hold them): with inputs on one device every call first moves half of them over, which
     # measured 1.2–2 × slower and erratic.
     ps = jax.device_put(pj, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
     bs = jax.device_put(bj, ps.sharding)
-    bench(
+    sharded = bench(
         lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta,
         (ps, bs),
         what=f"dqnav integrate_sharded ({len(mesh.devices)} CPU devices)",
@@ -739,7 +753,9 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
             (pj, bj),
         ),
     ):
-        bench(f, args, what=label, check=(f"{name} {label} vs numba final max|diff|", final_state))
+        if not (smoke and label in _SMOKE_SKIPS):
+            check = (f"{name} {label} vs numba final max|diff|", final_state)
+            bench(f, args, what=label, check=check)
     p32, b32 = pj.astype(jnp.float32), bj.astype(jnp.float32)
     bench(
         lambda p, b: dqnav.integrate(alg, p, b).theta,
@@ -747,12 +763,13 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
         what="dqnav integrate float32, batched call",
         check=(f"{name} float32 vs numba float64 max|diff|", all_states),
     )
-    bench(
-        lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta,
-        jax.device_put((p32, b32), ps.sharding),  # placed on the mesh, as ps, bs above
-        what="dqnav integrate_sharded float32",
-    )
-    batched = compiled_call(lambda p, b: dqnav.integrate(alg, p, b).theta, (pj, bj))
+    if not smoke:
+        bench(
+            lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta,
+            jax.device_put((p32, b32), ps.sharding),  # placed on the mesh, as ps, bs above
+            what="dqnav integrate_sharded float32",
+        )
+    batched = calls["dqnav integrate, batched call"]
     # gradient of a scalar loss of the whole trajectory wrt the coefficients
     if B <= 1000:
 
@@ -760,10 +777,9 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
             traj = dqnav.integrate(dqnav.bilinear(k, C, h), p, b)
             return jnp.mean(jnp.sum(traj.velocity_I**2, -1)) + jnp.mean(traj.attitude[..., 1:] ** 2)
 
-        r, _ = time_jax(jax.grad(loss), (alg.C, pj, bj), steps, reps)
+        r, _, grad = time_jax(jax.grad(loss), (alg.C, pj, bj), steps, reps)
         # The ratio from the gradient and the forward call timed alternately, so that the
         # shared machine's drift between rows does not enter it.
-        grad = compiled_call(jax.grad(loss), (alg.C, pj, bj))
         t_fwd, t_grad = best_of_interleaved([batched, grad], max(reps, 5))
         row(
             alg=name,
@@ -778,9 +794,6 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
             f"forward {steps / t_fwd / 1e6:.2f}, gradient {steps / t_grad / 1e6:.2f} Msteps/s)",
             flush=True,
         )
-    sharded = compiled_call(
-        lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta, (ps, bs)
-    )
     contenders = [
         ("numba", lambda: run_numba(alg, p, b)),
         ("batched call", batched),
@@ -789,7 +802,7 @@ def bench_batch(name, alg, B, N, *, res, row, rows, rng, reps, mesh, bw, N_numpy
     alternate(res, name, f"{B}x{N}", steps, contenders, reps)
 
 
-def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_long):
+def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_long, smoke=False):
     """One long trajectory: numba, NumPy, dqnav scan / associative / chunked, grad, roofline."""
     k, h = alg.k, alg.history
     # ---- one long trajectory --------------------------------------------------------
@@ -827,8 +840,9 @@ def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_lon
         reps=reps,
         nb_rate=nb_rate,
     )
+    calls = {}
     for method in ("scan", "associative", "chunked"):
-        bench(
+        calls[method] = bench(
             lambda p, b, m=method: dqnav.integrate(alg, p, b, method=m).theta,
             (pj, bj),
             what=f"dqnav integrate method={method!r}",
@@ -843,18 +857,17 @@ def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_lon
         what="dqnav integrate method='chunked' float32",
     )
     contenders = [("numba", lambda: run_numba(alg, p, b))] + [
-        (m, compiled_call(lambda p, b, m=m: dqnav.integrate(alg, p, b, method=m).theta, (pj, bj)))
-        for m in ("chunked", "associative")
+        (m, calls[m]) for m in ("chunked", "associative")
     ]
     alternate(res, name, f"1x{N_long}", N_long, contenders, reps)
     if name == "k=2":
-        for ck in (None, 1000):
+        for ck in (None,) if smoke else (None, 1000):
 
             def loss1(C, p, b, ck=ck):
                 traj = dqnav.integrate(dqnav.bilinear(k, C, h), p, b, checkpoint_every=ck)
                 return jnp.mean(jnp.sum(traj.velocity_I**2, -1))
 
-            r, _ = time_jax(jax.grad(loss1), (alg.C, pj, bj), N_long, 1)
+            r, _, _ = time_jax(jax.grad(loss1), (alg.C, pj, bj), N_long, 1)
             row(
                 alg=name,
                 what=f"dqnav grad, scan, checkpoint_every={ck}",

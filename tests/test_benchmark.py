@@ -45,7 +45,17 @@ def test_benchmark_smoke_run(tmp_path):
         assert contender in whats, contender
     assert all(row["steps_per_s"] > 0 for row in res["rows"])
     # dqnav, numba and NumPy compute the same states from the same increments
-    assert len(res["checks"]) >= 10  # k = 2 only in a smoke run
+    checks = set(res["checks"])  # k = 2 only in a smoke run
+    assert checks >= {
+        "k=2 numpy vs numba max|diff|",
+        "k=2 dqnav vs numba max|diff| 64x100",
+        "k=2 sharded vs numba max|diff| 64x100",
+        "k=2 dqnav integrate states='final' (θ_N only) vs numba final max|diff|",
+        "k=2 float32 vs numba float64 max|diff|",
+        "k=2 scan vs numba max|diff| 1x4000",
+        "k=2 associative vs numba max|diff| 1x4000",
+        "k=2 chunked vs numba max|diff| 1x4000",
+    }, checks
     for name, diff in res["checks"].items():
         assert diff < (1e-6 if "float32" in name else 1e-13), (name, diff)
     assert res["copy_bandwidth_GBps"] > 0
