@@ -359,20 +359,15 @@ def _lanes(size: int, itemsize: int) -> int:
 
 
 def _tiling(Bt: int, tile: int):
-    """(size, count, last): ``count`` tiles of ``size`` trajectories, then one of ``last`` ≥ 0.
+    """(size, count, overlap): ``count`` tiles of ``size`` ≤ ``tile`` trajectories.
 
-    Tiles of at most ``tile``; a size that divides the batch is preferred, so that no short
-    last tile (a second compiled copy of the loops) is needed.
+    The last tile starts at Bt − size, so it overlaps the one before by ``overlap`` =
+    count · size − Bt < count trajectories; all tiles having one size, the loops over a tile
+    are compiled once (a short last tile was a second copy: twice the compile time).
     """
-    if Bt <= tile:
-        return Bt, 1, 0
-    nt = -(-Bt // tile)
-    size = -(-Bt // nt)
-    while Bt % size and size > (Bt // nt) // 2 + 1:
-        size -= 1
-    if Bt % size:
-        size = -(-Bt // nt)
-    return size, Bt // size, Bt % size
+    count = -(-Bt // tile)
+    size = -(-Bt // count)
+    return size, count, count * size - Bt
 
 
 class _Blocks:
@@ -388,24 +383,37 @@ class _Blocks:
         self.nb, self.rem = divmod(self.N, self.T)
         self.renormalize = renormalize
         self.dtype = p.dtype
-        self.size, self.count, self.last = _tiling(self.Bt, int(tile))
+        self.size, self.count, self.overlap = _tiling(self.Bt, int(tile))
 
     def flat(self, x):  # (..., n, 3) → (Bt, n, 3)
         return x.reshape(self.Bt, self.n, 3)
 
     def tiles(self, body, carry):
-        """carry ← body(carry, t0, size) over the batch tiles (``lax.scan`` over whole ones)."""
-        if self.count > 1:
-            carry, _ = jax.lax.scan(
-                lambda c, i: (body(c, i * self.size, self.size), None),
-                carry,
-                jnp.arange(self.count),
-            )
-        else:
-            carry = body(carry, 0, self.size)
-        if self.last:
-            carry = body(carry, self.count * self.size, self.last)
+        """carry ← body(carry, t0, skip) over the batch tiles (``lax.scan`` if several).
+
+        Tile i starts at t0 = min(i · size, Bt − size); ``skip`` = i · size − t0 is the number
+        of its leading trajectories the tile before already did (non-zero for the last tile
+        only, and only if ``overlap``); None when no tile overlaps.
+        """
+        if self.count == 1:
+            return body(carry, 0, None)
+
+        def one(c, i):
+            t0 = i * self.size
+            if not self.overlap:
+                return body(c, t0, None), None
+            start = jnp.minimum(t0, self.Bt - self.size)
+            return body(c, start, t0 - start), None
+
+        carry, _ = jax.lax.scan(one, carry, jnp.arange(self.count))
         return carry
+
+    def fresh(self, skip, x):
+        """x (…, lanes) with the lanes of trajectories an earlier tile did set to 0."""
+        if skip is None:
+            return x
+        keep = jnp.arange(x.shape[-1]) >= skip
+        return jnp.where(keep, x, jnp.zeros_like(x))
 
     def slab(self, x2, t0, size, s0, steps):
         """Rows s0 k … (s0 + steps) k + h of trajectories t0 … t0 + size − 1."""
@@ -489,8 +497,11 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
     ends = jnp.zeros((8, Bt), dtype) if final else None
     kept = jnp.zeros((int(g.rem > 0) + g.nb, 8, Bt), dtype) if starts else None
 
-    def one_tile(bufs, t0, size):
+    def one_tile(bufs, t0, skip):
+        # An overlapping last tile (skip) recomputes a few trajectories of the tile before and
+        # writes the same states again: nothing to mask in the forward pass.
         outs, ends, kept = bufs
+        size = g.size
         wide = g.lanes(size)
 
         def run(theta, outs, s0, steps):
@@ -543,17 +554,18 @@ def blocked_bilinear(
     """The whole step, ``block`` steps at a time, on (trajectory, step)-major increments.
 
     The default kernel of :func:`dqnav.integrate` for a :class:`~dqnav.Bilinear` algorithm.
-    The batch (flattened) is cut into tiles of at most ``tile`` trajectories, run one after
-    another (a block's working set then stays in a core's L2). For each tile one ``lax.scan``
-    runs over blocks of ``block`` steps (after one short block of N mod ``block`` steps, if
-    any); each iteration reads the ``block k + history`` increment rows of the tile's
-    trajectories with one dynamic slice of the user's (..., n, 3) arrays, transposes that
-    small slab (it stays in cache) to put the batch axis last, computes Φ, its transference
-    and ϑ = exp_dual(Φ) vectorised over (block, tile), runs the chain θ_i = θ_{i−1} ∘ ϑ_i over
-    the block's steps, and writes the block's states with one transpose and a dynamic update
-    into the one (..., N + 1, 4) output of the whole batch. No array of N factors or states in
-    step-major order is ever formed, nothing large is transposed or copied, and the working
-    set of an iteration is a few hundred kB.
+    The batch (flattened) is cut into tiles of at most ``tile`` trajectories, all of one size,
+    run one after another (a block's working set then stays in a core's L2); the last tile
+    starts at B − size and may overlap the one before (see :func:`_tiling`). For each tile one
+    ``lax.scan`` runs over blocks of ``block`` steps (after one short block of N mod ``block``
+    steps, if any); each iteration reads the ``block k + history`` increment rows of the tile's
+    trajectories with one dynamic slice of the user's (..., n, 3) arrays, transposes that small
+    slab (it stays in cache) to put the batch axis last, computes Φ, its transference and ϑ =
+    exp_dual(Φ) vectorised over (block, tile), runs the chain θ_i = θ_{i−1} ∘ ϑ_i over the
+    block's steps, and writes the block's states with one transpose and a dynamic update into
+    the one (..., N + 1, 4) output of the whole batch. No array of N factors or states in
+    step-major order is ever formed, nothing large is transposed or copied, and the working set
+    of an iteration is a few hundred kB.
 
     Same arithmetic, in the same order, as the two-stage path (:func:`rotation_vectors`,
     :func:`exp_dual`, :func:`chain_scan`); XLA may fuse it differently, so the two agree to
@@ -667,8 +679,9 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
             comps.extend(y[:, j] for j in range(4))
         return _materialize(comps)
 
-    def back(carry, t0, size, s0, steps, theta_start):
+    def back(carry, t0, skip, s0, steps, theta_start):
         gth, galg, gp, gb = carry
+        size = g.size
         xp, xb = g.slab(p2, t0, size, s0, steps), g.slab(b2, t0, size, s0, steps)
         factors, f_vjp = jax.vjp(
             lambda alg, xp_, xb_: g.factors(alg, xp_, xb_, steps), algorithm, xp, xb
@@ -678,7 +691,9 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
             xs = (factors,)
         else:
             both = rows8(states, t0, size, s0, steps + 1, unit=True)  # θ before and after each step
-            prev, go = tuple(x[:-1] for x in both), rows8(gout, t0, size, 1 + s0, steps)
+            prev = tuple(x[:-1] for x in both)
+            # Trajectories an earlier tile did get no cotangent here: their pullbacks are 0.
+            go = tuple(g.fresh(skip, x) for x in rows8(gout, t0, size, 1 + s0, steps))
             if renormalize:  # the states' cotangents pulled back through N, vectorised
                 go = _normalize_vjp(tuple(x[1:] for x in both), go)
             xs = (factors, go)
@@ -699,8 +714,9 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
         gb = jax.lax.dynamic_update_slice(gb, g.slab(gb, t0, size, s0, steps) + gxb, at)
         return gth, galg, gp, gb
 
-    def one_tile(carry, t0, size):
+    def one_tile(carry, t0, skip):
         gt, galg, gp, gb = carry
+        size = g.size
         wide = g.lanes(size)
         if final:  # saved: θ at the start of the short block (if any), then of each block
             start = lambda i: _slice_batch(  # noqa: E731
@@ -709,16 +725,22 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
         else:
             start = lambda i: None  # noqa: E731
         first = 1 if g.rem else 0
-        c = (_slice_batch(gt, t0, size, wide), galg, gp, gb)
+        c = (tuple(g.fresh(skip, x) for x in _slice_batch(gt, t0, size, wide)), galg, gp, gb)
         if g.nb:
 
             def scan_body(c, i):
-                return back(c, t0, size, g.rem + i * T, T, start(first + i)), None
+                return back(c, t0, skip, g.rem + i * T, T, start(first + i)), None
 
             c, _ = jax.lax.scan(scan_body, c, jnp.arange(g.nb), reverse=True)
         if g.rem:
-            c = back(c, t0, size, 0, g.rem, start(0))
+            c = back(c, t0, skip, 0, g.rem, start(0))
         gth, galg, gp, gb = c
+        if skip is not None:  # keep what the tile before wrote for the trajectories it did
+            keep = jnp.arange(size) >= skip
+            gth = [
+                jnp.where(keep, v[:size], jax.lax.dynamic_slice_in_dim(u, t0, size))
+                for u, v in zip(gt, gth, strict=True)
+            ]
         gt = tuple(
             jax.lax.dynamic_update_slice(u, v[:size], (t0,)) for u, v in zip(gt, gth, strict=True)
         )

@@ -269,7 +269,11 @@ def test_one_scan_checkpoint_padding_with_history_cross():
 
 
 def test_batch_tiles_equal_one_tile():
-    """A batch of 7 in tiles of 3 (two whole tiles in a loop, then one of 1) against one tile.
+    """A batch of 7 in three tiles of 3 against one tile; the last tile starts at 4.
+
+    The last tile overlaps the one before by two trajectories: it recomputes them (and
+    rewrites the same states), and in the adjoint they must get no cotangent there and keep
+    the gradients the tile before wrote.
 
     The default tile is 1 024 trajectories, more than any other test here runs; this cuts a
     small batch into tiles to check the tile offsets of the reads, of the in-place writes
@@ -278,6 +282,8 @@ def test_batch_tiles_equal_one_tile():
     """
     from dqnav import _fused
 
+    assert _fused._tiling(7, 3) == (3, 3, 2)  # size, count, overlap
+    assert _fused._tiling(10000, 1024) == (1000, 10, 0) and _fused._tiling(5, 8) == (5, 1, 0)
     alg = HISTORY_CROSS
     # Block 8, three whole blocks: a short block would compile a second copy of the block body
     # in every tile path (the short block's offsets are the single-tile tests' business).
