@@ -78,20 +78,36 @@ def float_dtype(*xs):
 def check_finite(x, name: str):
     """Refuse NaN or infinite values: eagerly when concrete, via checkify when traced.
 
-    A global ``jax.Array`` of a multi-process run (not fully addressable) is checked shard by
-    shard: each process checks the data it holds, with no communication.
+    Arrays on the host's CPU are read in place (NumPy, no copy). Arrays on an accelerator are
+    reduced there to one flag (``jnp.isfinite(x).all()``), so a check does not move the data to
+    the host; only a failing array is fetched, to name the entry. A global ``jax.Array`` of a
+    multi-process run (not fully addressable) is checked shard by shard: each process checks the
+    data it holds, with no communication.
     """
     x = jnp.asarray(x)
     if is_concrete(x):
         if isinstance(x, jax.Array) and not x.is_fully_addressable:
             for shard in x.addressable_shards:
-                start = [s.start or 0 for s in shard.index]
-                _refuse_non_finite(np.asarray(shard.data), name, start)
-        else:
+                if not _all_finite(shard.data):
+                    start = [s.start or 0 for s in shard.index]
+                    _refuse_non_finite(np.asarray(shard.data), name, start)
+        elif not _all_finite(x):
             _refuse_non_finite(np.asarray(x), name)
     elif _FUNCTIONALIZED.get():
         checkify.check(jnp.all(jnp.isfinite(x)), f"{name} contains NaN or infinite values")
     return x
+
+
+def _on_host(x) -> bool:
+    """True if every device holding ``x`` is a CPU (its buffers are host memory)."""
+    return all(d.platform == "cpu" for d in x.devices())
+
+
+def _all_finite(x) -> bool:
+    """No NaN and no infinity in the concrete array ``x`` (see :func:`check_finite`)."""
+    if _on_host(x):
+        return bool(np.isfinite(np.asarray(x)).all())
+    return bool(jnp.isfinite(x).all())
 
 
 def _refuse_non_finite(values, name: str, start=None):

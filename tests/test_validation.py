@@ -184,3 +184,30 @@ def test_checked_solve_kinematics_under_jit():
     # without checked, jit runs and the NaN shows in the result (never a silent finite answer)
     out = jax.jit(run)(jnp.nan, 0.0)
     assert np.all(np.isnan(out.real))
+
+
+def test_finite_check_on_an_accelerator_reduces_on_the_device(monkeypatch):
+    """Off the CPU the check is a device reduction (one flag fetched), with the same refusals."""
+    import types
+
+    from dqnav import _checks
+
+    fetched = []
+
+    def asarray(x, *args, **kwargs):  # what the checks module reads to the host
+        fetched.append(tuple(np.shape(x)))
+        return np.asarray(x, *args, **kwargs)
+
+    numpy_seen_by_checks = types.SimpleNamespace(**vars(np))
+    numpy_seen_by_checks.asarray = asarray
+    monkeypatch.setattr(_checks, "np", numpy_seen_by_checks)
+    monkeypatch.setattr(_checks, "_on_host", lambda x: False)  # as for arrays on a GPU
+    alg = dqnav.lebedev(2, 1, 0, 2, 1)
+    p = jnp.full((3, 8, 3), 0.01)
+    traj = dqnav.integrate(alg, p, p)
+    assert not fetched  # nothing read to the host for finite input
+    assert np.isfinite(np.asarray(traj.theta.real)).all()
+    bad = p.at[1, 5, 2].set(jnp.inf)
+    with pytest.raises(ValueError, match=r"p \(gyro increments\) contains NaN.*\[1, 5, 2\]"):
+        dqnav.integrate(alg, bad, p)
+    assert fetched == [(3, 8, 3)]  # only the failing array, to name the entry
