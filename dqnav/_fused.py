@@ -382,8 +382,8 @@ class _Blocks:
         self.T = max(1, min(int(block), self.N))
         self.nb, self.rem = divmod(self.N, self.T)
         self.renormalize = renormalize
-        self.dtype = p.dtype
         self.size, self.count, self.overlap = _tiling(self.Bt, int(tile))
+        self.wide = _lanes(self.size, p.dtype.itemsize)  # lanes a tile runs on
 
     def flat(self, x):  # (..., n, 3) → (Bt, n, 3)
         return x.reshape(self.Bt, self.n, 3)
@@ -415,22 +415,31 @@ class _Blocks:
         keep = jnp.arange(x.shape[-1]) >= skip
         return jnp.where(keep, x, jnp.zeros_like(x))
 
-    def slab(self, x2, t0, size, s0, steps):
-        """Rows s0 k … (s0 + steps) k + h of trajectories t0 … t0 + size − 1."""
+    def slab(self, x2, t0, s0, steps):
+        """Rows s0 k … (s0 + steps) k + h of the tile's trajectories t0 … t0 + size − 1."""
         return jax.lax.dynamic_slice(
-            x2, (t0, s0 * self.k, 0), (size, steps * self.k + self.h, x2.shape[2])
+            x2, (t0, s0 * self.k, 0), (self.size, steps * self.k + self.h, x2.shape[2])
         )
 
-    def lanes(self, size):
-        return _lanes(size, jnp.dtype(self.dtype).itemsize)
+    def tile_of(self, xs, t0, fill=None):
+        """The tile's trajectories t0 … t0 + size − 1 of each (…, Bt) array in xs, on ``wide``
+        lanes: padding lanes hold ``fill[j]`` for xs[j] (default 0)."""
+        out = []
+        for j, x in enumerate(xs):
+            y = jax.lax.dynamic_slice_in_dim(x, t0, self.size, axis=x.ndim - 1)
+            if self.wide > self.size:
+                e = 0 if fill is None else fill[j]
+                pad = jnp.full((*y.shape[:-1], self.wide - self.size), e, y.dtype)
+                y = jnp.concatenate([y, pad], axis=-1)
+            out.append(y)
+        return tuple(out)
 
     def factors(self, algorithm, xp, xb, steps):
         """ϑ of the block's steps, 8 × (steps, lanes), from slabs (size, steps k + h, 3).
 
         Padding lanes (see :func:`_lanes`) get zero increments: their factors are the identity.
         """
-        k, h, size = self.k, self.h, xp.shape[0]
-        wide = self.lanes(size)
+        k, h, size, wide = self.k, self.h, self.size, self.wide
 
         def rows(x):  # rows[a][j] (steps, lanes): row a + i k of step i; the batch axis last
             x = x.reshape(size, -1)
@@ -460,21 +469,6 @@ class _Blocks:
         return jax.lax.scan(body, theta, factors)
 
 
-def _slice_batch(xs, t0, size, wide=None, fill=None):
-    """Trajectories t0 … t0 + size − 1 of each array in xs, along the last axis.
-
-    With ``wide`` > size, padded to ``wide`` lanes with ``fill[j]`` for xs[j] (default 0).
-    """
-    out = []
-    for j, x in enumerate(xs):
-        y = jax.lax.dynamic_slice_in_dim(x, t0, size, axis=x.ndim - 1)
-        if wide is not None and wide > size:
-            pad = jnp.full((*y.shape[:-1], wide - size), 0 if fill is None else fill[j], y.dtype)
-            y = jnp.concatenate([y, pad], axis=-1)
-        out.append(y)
-    return tuple(out)
-
-
 def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, starts=False):
     """The blocked kernel; with ``starts`` also θ at every block start (blocks, 8, Bt)."""
     g = _Blocks(algorithm, p, block, renormalize, tile)
@@ -501,12 +495,11 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
         # An overlapping last tile (skip) recomputes a few trajectories of the tile before and
         # writes the same states again: nothing to mask in the forward pass.
         outs, ends, kept = bufs
-        size = g.size
-        wide = g.lanes(size)
+        size, wide = g.size, g.wide
 
         def run(theta, outs, s0, steps):
             """Steps s0 … s0 + steps − 1 (s0 may be traced, steps is static)."""
-            xp, xb = g.slab(p2, t0, size, s0, steps), g.slab(b2, t0, size, s0, steps)
+            xp, xb = g.slab(p2, t0, s0, steps), g.slab(b2, t0, s0, steps)
             theta, ys = g.chain(theta, g.factors(algorithm, xp, xb, steps), not final)
             if not final:
                 outs = tuple(
@@ -523,7 +516,7 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
             new = run(*carry, g.rem + i * T, T)
             return new, (jnp.stack(carry[0]) if starts else None)
 
-        theta = _slice_batch(theta_all, t0, size, wide, _IDENTITY)
+        theta = g.tile_of(theta_all, t0, _IDENTITY)
         # The short block (N mod block steps) runs first, on the freshly made output, so that
         # no dynamic update of the loop's output follows the loop.
         st = []
@@ -665,10 +658,10 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
         states = flat_states(saved)
         gtheta = tuple(jnp.zeros((Bt,), dtype) for _ in range(8))
 
-    def rows8(pair, t0, size, start, steps, unit=False):  # rows start … start + steps − 1
+    def rows8(pair, t0, start, steps, unit=False):  # rows start … start + steps − 1
         """8 × (steps, lanes); padding lanes hold the identity (``unit``: states) or 0."""
         comps = []
-        wide = g.lanes(size)
+        size, wide = g.size, g.wide
         for part, o in enumerate(pair):
             y = jax.lax.dynamic_slice(o, (t0, start, 0), (size, steps, 4))
             if wide > size:  # identity states keep N and its vjp finite there; cotangents 0
@@ -681,8 +674,7 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
 
     def back(carry, t0, skip, s0, steps, theta_start):
         gth, galg, gp, gb = carry
-        size = g.size
-        xp, xb = g.slab(p2, t0, size, s0, steps), g.slab(b2, t0, size, s0, steps)
+        xp, xb = g.slab(p2, t0, s0, steps), g.slab(b2, t0, s0, steps)
         factors, f_vjp = jax.vjp(
             lambda alg, xp_, xb_: g.factors(alg, xp_, xb_, steps), algorithm, xp, xb
         )
@@ -690,10 +682,10 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
             _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
             xs = (factors,)
         else:
-            both = rows8(states, t0, size, s0, steps + 1, unit=True)  # θ before and after each step
+            both = rows8(states, t0, s0, steps + 1, unit=True)  # θ before and after each step
             prev = tuple(x[:-1] for x in both)
             # Trajectories an earlier tile did get no cotangent here: their pullbacks are 0.
-            go = tuple(g.fresh(skip, x) for x in rows8(gout, t0, size, 1 + s0, steps))
+            go = tuple(g.fresh(skip, x) for x in rows8(gout, t0, 1 + s0, steps))
             if renormalize:  # the states' cotangents pulled back through N, vectorised
                 go = _normalize_vjp(tuple(x[1:] for x in both), go)
             xs = (factors, go)
@@ -710,22 +702,21 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
         galg = jax.tree_util.tree_map(jnp.add, galg, galg_b)
         # Neighbouring blocks share ``history`` rows: add into the cotangent, do not overwrite.
         at = (t0, s0 * g.k, 0)
-        gp = jax.lax.dynamic_update_slice(gp, g.slab(gp, t0, size, s0, steps) + gxp, at)
-        gb = jax.lax.dynamic_update_slice(gb, g.slab(gb, t0, size, s0, steps) + gxb, at)
+        gp = jax.lax.dynamic_update_slice(gp, g.slab(gp, t0, s0, steps) + gxp, at)
+        gb = jax.lax.dynamic_update_slice(gb, g.slab(gb, t0, s0, steps) + gxb, at)
         return gth, galg, gp, gb
 
     def one_tile(carry, t0, skip):
         gt, galg, gp, gb = carry
         size = g.size
-        wide = g.lanes(size)
         if final:  # saved: θ at the start of the short block (if any), then of each block
-            start = lambda i: _slice_batch(  # noqa: E731
-                tuple(jax.lax.dynamic_slice_in_dim(saved, i, 1)[0]), t0, size, wide, _IDENTITY
+            start = lambda i: g.tile_of(  # noqa: E731
+                tuple(jax.lax.dynamic_slice_in_dim(saved, i, 1)[0]), t0, _IDENTITY
             )
         else:
             start = lambda i: None  # noqa: E731
         first = 1 if g.rem else 0
-        c = (tuple(g.fresh(skip, x) for x in _slice_batch(gt, t0, size, wide)), galg, gp, gb)
+        c = (tuple(g.fresh(skip, x) for x in g.tile_of(gt, t0)), galg, gp, gb)
         if g.nb:
 
             def scan_body(c, i):
