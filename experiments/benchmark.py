@@ -624,7 +624,14 @@ _SMOKE_SKIPS = (
     "dqnav integrate block=None (two-stage path)",
     "dqnav integrate one_scan=True (whole step in one scan)",
     "dqnav integrate one_scan=True, states='final'",
+    "dqnav integrate_sharded float32",
+    "dqnav grad, scan, checkpoint_every=1000",
 )
+
+
+def _wanted(label: str, smoke: bool) -> bool:
+    """Whether this run times the row ``label`` (see _SMOKE_SKIPS)."""
+    return not (smoke and label in _SMOKE_SKIPS)
 
 
 def bench_batch(
@@ -717,7 +724,7 @@ def bench_batch(
             lambda p, b: dqnav.integrate(alg, p, b, fused=False).theta,
         ),
     ):
-        if ("reference" in label and B > 1000) or (smoke and label in _SMOKE_SKIPS):
+        if ("reference" in label and B > 1000) or not _wanted(label, smoke):
             continue
         check = (
             (f"{name} dqnav vs numba max|diff| {B}x{N}", all_states) if "batched" in label else None
@@ -753,7 +760,7 @@ def bench_batch(
             (pj, bj),
         ),
     ):
-        if not (smoke and label in _SMOKE_SKIPS):
+        if _wanted(label, smoke):
             check = (f"{name} {label} vs numba final max|diff|", final_state)
             bench(f, args, what=label, check=check)
     p32, b32 = pj.astype(jnp.float32), bj.astype(jnp.float32)
@@ -763,7 +770,7 @@ def bench_batch(
         what="dqnav integrate float32, batched call",
         check=(f"{name} float32 vs numba float64 max|diff|", all_states),
     )
-    if not smoke:
+    if _wanted("dqnav integrate_sharded float32", smoke):
         bench(
             lambda p, b: dqnav.integrate_sharded(alg, p, b, mesh=mesh).theta,
             jax.device_put((p32, b32), ps.sharding),  # placed on the mesh, as ps, bs above
@@ -861,7 +868,9 @@ def bench_long(name, alg, *, res, row, rows, rng, reps, mesh, bw, N_numpy, N_lon
     ]
     alternate(res, name, f"1x{N_long}", N_long, contenders, reps)
     if name == "k=2":
-        for ck in (None,) if smoke else (None, 1000):
+        for ck in (None, 1000):
+            if not _wanted(f"dqnav grad, scan, checkpoint_every={ck}", smoke):
+                continue
 
             def loss1(C, p, b, ck=ck):
                 traj = dqnav.integrate(dqnav.bilinear(k, C, h), p, b, checkpoint_every=ck)
