@@ -337,6 +337,15 @@ def scan_bilinear(
 # states) is then a few hundred kB and stays in a core's L2; 10 000 trajectories at once
 # spilled to L3 and ran 2.6× slower per step on XLA:CPU.
 _TILE = 1024
+# Windows of at least this many rows transpose each block's increment slabs into staging
+# buffers (``_Blocks.buffers``) before use. Left to itself XLA:CPU fuses the transpose into
+# each of the dozen fusions that read a slab, and each then reads the user's (…, n, 3) array
+# element by element, one trajectory's rows 96 kB (k = 4) from the next's. Measured on one
+# core, k = 4: the factors took 72 ns/step so and 42 ns/step staged (as fast as from
+# pre-transposed input), the whole kernel ran 1.4 × faster; with two devices 1.3–1.6 × (k = 4)
+# and 1.4–1.5 × (k = 3). Two-row windows (k = 2): 1.05 × on one core, 0.8–1.1 × with two
+# devices (no clear gain), so left as they were.
+_STAGE_FROM = 3
 # Windows of at least this many rows compute φ° once into memory (``_materialize``) rather
 # than inside each of the four m_j that use it: measured 1.15–1.4× faster for k = 4 (four
 # rows, six cross-product pairs), but 0.8× for two- and three-row windows, where XLA's
@@ -434,27 +443,55 @@ class _Blocks:
             out.append(y)
         return tuple(out)
 
-    def factors(self, algorithm, xp, xb, steps):
-        """ϑ of the block's steps, 8 × (steps, lanes), from slabs (size, steps k + h, 3).
+    def buffers(self, like, steps):
+        """The staging buffers :meth:`factors` transposes a block's slabs into: two zero
+        (rows · 3 + 1, lanes) arrays for windows of ≥ ``_STAGE_FROM`` rows, else ().
+
+        Carried from block to block (padding lanes and the last row stay 0; the spare row keeps
+        the update from covering the buffer, which XLA would simplify away). ``like``: the
+        increments, for the dtype and, under ``shard_map``, the device-varying type a carry
+        needs.
+        """
+        if self.h + self.k < _STAGE_FROM:
+            return ()
+        rows = steps * self.k + self.h
+        return tuple(jnp.zeros_like(like, shape=(rows * 3 + 1, self.wide)) for _ in range(2))
+
+    def factors(self, algorithm, xp, xb, steps, bufs=()):
+        """ϑ of the block's steps, 8 × (steps, lanes), from slabs (size, steps k + h, 3), and
+        the staging buffers (see :meth:`buffers`) updated.
 
         Padding lanes (see :func:`_lanes`) get zero increments: their factors are the identity.
         """
         k, h, size, wide = self.k, self.h, self.size, self.wide
+        R = steps * k + h
 
-        def rows(x):  # rows[a][j] (steps, lanes): row a + i k of step i; the batch axis last
-            x = x.reshape(size, -1)
-            if wide > size:
-                x = jnp.pad(x, ((0, wide - size), (0, 0)))
-            xt = jnp.transpose(x).reshape(steps * k + h, 3, wide)
+        def rows(xt):  # rows[a][j] (steps, lanes): row a + i k of step i; the batch axis last
+            xt = xt.reshape(R, 3, wide)
             return [
                 [xt[a : a + (steps - 1) * k + 1 : k, j] for j in range(3)] for a in range(h + k)
             ]
 
+        def transposed(x):  # (size, R, 3) → (R · 3, lanes)
+            x = x.reshape(size, R * 3)
+            if wide > size and not bufs:
+                x = jnp.pad(x, ((0, wide - size), (0, 0)))
+            return jnp.transpose(x)
+
         C = jnp.asarray(algorithm.C).astype(xp.dtype)
-        phi, phi0 = _bilinear_phi(C - C.T, k, h, rows(xp), rows(xb))
+        D = C - C.T
+        if bufs:  # the transposes written once into the buffers, read from there
+            bufs = tuple(
+                jax.lax.dynamic_update_slice(u, transposed(x), (0, 0))
+                for u, x in zip(bufs, (xp, xb), strict=True)
+            )
+            P, Bv = (rows(u[: R * 3]) for u in bufs)
+        else:  # XLA fuses each transpose into its consumers
+            P, Bv = rows(transposed(xp)), rows(transposed(xb))
+        phi, phi0 = _bilinear_phi(D, k, h, P, Bv)
         if h + k >= _MATERIALIZE_PHI0_FROM:
             phi0 = _materialize(phi0)
-        return exp_dual(phi, phi0)
+        return exp_dual(phi, phi0), bufs
 
     def step(self, theta, f):
         return _step(theta, f, self.renormalize)
@@ -497,10 +534,11 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
         outs, ends, kept = bufs
         size, wide = g.size, g.wide
 
-        def run(theta, outs, s0, steps):
+        def run(theta, outs, bufs, s0, steps):
             """Steps s0 … s0 + steps − 1 (s0 may be traced, steps is static)."""
             xp, xb = g.slab(p2, t0, s0, steps), g.slab(b2, t0, s0, steps)
-            theta, ys = g.chain(theta, g.factors(algorithm, xp, xb, steps), not final)
+            fs, bufs = g.factors(algorithm, xp, xb, steps, bufs)
+            theta, ys = g.chain(theta, fs, not final)
             if not final:
                 outs = tuple(
                     jax.lax.dynamic_update_slice(
@@ -510,7 +548,7 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
                     )
                     for o, y in zip(outs, ys, strict=True)
                 )
-            return theta, outs
+            return theta, outs, bufs
 
         def scan_body(carry, i):
             new = run(*carry, g.rem + i * T, T)
@@ -522,9 +560,10 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
         st = []
         if g.rem:
             st.append(jnp.stack(theta)[None])
-            theta, outs = run(theta, outs, 0, g.rem)
+            theta, outs, _ = run(theta, outs, g.buffers(p2, g.rem), 0, g.rem)
         if g.nb:
-            (theta, outs), s = jax.lax.scan(scan_body, (theta, outs), jnp.arange(g.nb))
+            carry = (theta, outs, g.buffers(p2, T))
+            (theta, outs, _), s = jax.lax.scan(scan_body, carry, jnp.arange(g.nb))
             st.append(s)
         if final:
             ends = jax.lax.dynamic_update_slice(ends, jnp.stack(theta)[:, :size], (0, t0))
@@ -672,11 +711,15 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
             comps.extend(y[:, j] for j in range(4))
         return _materialize(comps)
 
-    def back(carry, t0, skip, s0, steps, theta_start):
+    def back(carry, bufs, t0, skip, s0, steps, theta_start):
         gth, galg, gp, gb = carry
         xp, xb = g.slab(p2, t0, s0, steps), g.slab(b2, t0, s0, steps)
-        factors, f_vjp = jax.vjp(
-            lambda alg, xp_, xb_: g.factors(alg, xp_, xb_, steps), algorithm, xp, xb
+        factors, f_vjp, bufs = jax.vjp(
+            lambda alg, xp_, xb_: g.factors(alg, xp_, xb_, steps, bufs),
+            algorithm,
+            xp,
+            xb,
+            has_aux=True,
         )
         if final:  # the states before each step, recomputed from the block's start
             _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
@@ -704,7 +747,7 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
         at = (t0, s0 * g.k, 0)
         gp = jax.lax.dynamic_update_slice(gp, g.slab(gp, t0, s0, steps) + gxp, at)
         gb = jax.lax.dynamic_update_slice(gb, g.slab(gb, t0, s0, steps) + gxb, at)
-        return gth, galg, gp, gb
+        return (gth, galg, gp, gb), bufs
 
     def one_tile(carry, t0, skip):
         gt, galg, gp, gb = carry
@@ -719,12 +762,14 @@ def _blocked_bwd(renormalize, block, final, tile, res, ct):
         c = (tuple(g.fresh(skip, x) for x in g.tile_of(gt, t0)), galg, gp, gb)
         if g.nb:
 
-            def scan_body(c, i):
-                return back(c, t0, skip, g.rem + i * T, T, start(first + i)), None
+            def scan_body(cb, i):
+                return back(*cb, t0, skip, g.rem + i * T, T, start(first + i)), None
 
-            c, _ = jax.lax.scan(scan_body, c, jnp.arange(g.nb), reverse=True)
+            (c, _), _ = jax.lax.scan(
+                scan_body, (c, g.buffers(p2, T)), jnp.arange(g.nb), reverse=True
+            )
         if g.rem:
-            c = back(c, t0, skip, 0, g.rem, start(0))
+            c, _ = back(c, g.buffers(p2, g.rem), t0, skip, 0, g.rem, start(0))
         gth, galg, gp, gb = c
         if skip is not None:  # keep what the tile before wrote for the trajectories it did
             keep = jnp.arange(size) >= skip
