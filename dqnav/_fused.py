@@ -497,11 +497,18 @@ class _Blocks:
         return _step(theta, f, self.renormalize)
 
     def chain(self, theta, factors, write: bool):
-        """θ over the block; with ``write`` also the states stacked (steps, 4, size) twice."""
+        """θ over the block; with ``write`` also the states, real and dual parts stacked
+        (steps, lanes, 4) each.
+
+        Components last: the block's write into the (…, N + 1, 4) output then moves whole
+        quaternions (32 bytes in float64) rather than single components gathered 4 · lanes
+        apart, 1.06–1.19 × faster for the whole kernel (k = 2 and 4, one core, one and two
+        devices; the sharded k = 4 median once 0.97 ×).
+        """
 
         def body(th, f):
             new = self.step(th, f)
-            return new, ((jnp.stack(new[:4]), jnp.stack(new[4:])) if write else None)
+            return new, ((jnp.stack(new[:4], -1), jnp.stack(new[4:], -1)) if write else None)
 
         return jax.lax.scan(body, theta, factors)
 
@@ -528,11 +535,11 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
     ends = jnp.zeros((8, Bt), dtype) if final else None
     kept = jnp.zeros((int(g.rem > 0) + g.nb, 8, Bt), dtype) if starts else None
 
-    def one_tile(bufs, t0, skip):
+    def one_tile(results, t0, skip):
         # An overlapping last tile (skip) recomputes a few trajectories of the tile before and
         # writes the same states again: nothing to mask in the forward pass.
-        outs, ends, kept = bufs
-        size, wide = g.size, g.wide
+        outs, ends, kept = results
+        size = g.size
 
         def run(theta, outs, bufs, s0, steps):
             """Steps s0 … s0 + steps − 1 (s0 may be traced, steps is static)."""
@@ -541,11 +548,7 @@ def _blocked_forward(algorithm, p, b, theta0, renormalize, block, final, tile, s
             theta, ys = g.chain(theta, fs, not final)
             if not final:
                 outs = tuple(
-                    jax.lax.dynamic_update_slice(
-                        o,
-                        jnp.transpose(y.reshape(steps * 4, wide))[:size].reshape(size, steps, 4),
-                        (t0, 1 + s0, 0),
-                    )
+                    jax.lax.dynamic_update_slice(o, jnp.swapaxes(y, 0, 1)[:size], (t0, 1 + s0, 0))
                     for o, y in zip(outs, ys, strict=True)
                 )
             return theta, outs, bufs
