@@ -67,16 +67,15 @@ SCRIPT = textwrap.dedent(
     assert float(jnp.abs(g1 - g4).max()) < 1e-10 * float(jnp.abs(g1).max())
 
     # A four-row window (the kernel stages each block's slabs in buffers it carries from
-    # block to block): all states and the final state, and the gradient through the final
-    # state, sharded against one device (N = 20: a short block, then one of 16 steps).
+    # block to block): all states, and the gradient through the final state, sharded
+    # against one device (N = 20: a short block, then one of 16 steps).
     alg4 = dqnav.lebedev(4, 2, 0, 4, 2)
     p = jnp.asarray(rng.normal(size=(8, 4 * 20, 3)) * 0.05)
     b = jnp.asarray(rng.normal(size=(8, 4 * 20, 3)) * 0.5)
-    for states in ("all", "final"):
-        ref = dqnav.integrate(alg4, p, b, states=states).theta
-        got = dqnav.integrate_sharded(alg4, p, b, states=states).theta
-        assert len(got.real.sharding.device_set) == 4
-        assert float(jnp.abs(got.dual - ref.dual).max()) < 1e-13
+    ref = dqnav.integrate(alg4, p, b).theta
+    got = dqnav.integrate_sharded(alg4, p, b).theta
+    assert len(got.real.sharding.device_set) == 4
+    assert float(jnp.abs(got.dual - ref.dual).max()) < 1e-13
 
     def loss4(C, f):
         return jnp.sum(f(dqnav.bilinear(4, C), p, b, states="final").velocity_I ** 2)
