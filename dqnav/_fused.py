@@ -595,10 +595,12 @@ def blocked_bilinear(
     ``lax.scan`` runs over blocks of ``block`` steps (after one short block of N mod ``block``
     steps, if any); each iteration reads the ``block k + history`` increment rows of the tile's
     trajectories with one dynamic slice of the user's (..., n, 3) arrays, transposes that small
-    slab (it stays in cache) to put the batch axis last, computes Φ, its transference and ϑ =
-    exp_dual(Φ) vectorised over (block, tile), runs the chain θ_i = θ_{i−1} ∘ ϑ_i over the
-    block's steps, and writes the block's states with one transpose and a dynamic update into
-    the one (..., N + 1, 4) output of the whole batch. No array of N factors or states in
+    slab to put the batch axis last (for windows of ≥ ``_STAGE_FROM`` rows into staging
+    buffers carried from block to block, see :meth:`_Blocks.buffers`), computes Φ, its
+    transference and ϑ = exp_dual(Φ) vectorised over (block, tile), runs the chain
+    θ_i = θ_{i−1} ∘ ϑ_i over the block's steps, and writes the block's states (stacked
+    components last) with one swap of axes and a dynamic update into the one (..., N + 1, 4)
+    output of the whole batch. No array of N factors or states in
     step-major order is ever formed, nothing large is transposed or copied, and the working set
     of an iteration is a few hundred kB.
 
