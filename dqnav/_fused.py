@@ -341,10 +341,10 @@ _TILE = 1024
 # buffers (``_Blocks.buffers``) before use. Left to itself XLA:CPU fuses the transpose into
 # each of the dozen fusions that read a slab, and each then reads the user's (…, n, 3) array
 # element by element, one trajectory's rows 96 kB (k = 4) from the next's. Measured on one
-# core, k = 4: the factors took 72 ns/step so and 42 ns/step staged (as fast as from
-# pre-transposed input), the whole kernel ran 1.4 × faster; with two devices 1.3–1.6 × (k = 4)
-# and 1.4–1.5 × (k = 3). Two-row windows (k = 2): 1.05 × on one core, 0.8–1.1 × with two
-# devices (no clear gain), so left as they were.
+# core, k = 4: the factors took 72 ns/step, staged 42 ns/step (as fast as from input
+# transposed beforehand), and the whole kernel ran 1.4 × faster; with two devices 1.3–1.6 ×
+# (k = 4) and 1.4–1.5 × (k = 3). Two-row windows (k = 2): 1.05 × on one core, 0.8–1.1 × with
+# two devices (no clear gain), so left as they were.
 _STAGE_FROM = 3
 # Windows of at least this many rows compute φ° once into memory (``_materialize``) rather
 # than inside each of the four m_j that use it: measured 1.15–1.4× faster for k = 4 (four
