@@ -136,6 +136,7 @@ def _loss(states, block, renormalize=True):
     return loss
 
 
+@pytest.mark.slow
 def test_blocked_adjoint_equals_autodiff():
     """The custom_vjp (blocked discrete adjoint) against autodiff of the two-stage path.
 
@@ -163,6 +164,7 @@ def test_blocked_adjoint_equals_autodiff():
             np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-12 * scale)
 
 
+@pytest.mark.slow
 def test_blocked_adjoint_off_the_unit_manifold():
     """A non-unit θ₀ (scaled by a dual scalar) and renormalize=False, against autodiff.
 
@@ -192,6 +194,7 @@ def test_blocked_adjoint_off_the_unit_manifold():
             np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-12 * scale)
 
 
+@pytest.mark.slow
 def test_blocked_adjoint_against_finite_differences():
     """Independent of autodiff: central differences of the loss along random directions."""
     alg = HISTORY_CROSS
@@ -268,6 +271,7 @@ def test_one_scan_checkpoint_padding_with_history_cross():
         _close(got, ref, 1e-14)
 
 
+@pytest.mark.slow
 def test_batch_tiles_equal_one_tile():
     """A batch of 7 in three tiles of 3 against one tile; the last tile starts at 4.
 
@@ -322,6 +326,7 @@ def test_batch_tiles_equal_one_tile():
             np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-13)
 
 
+@pytest.mark.slow
 def test_padding_lanes():
     """Tiles of 256 float64 trajectories (rows of 2 KiB) run on 16 extra lanes of identity steps.
 

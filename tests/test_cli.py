@@ -4,12 +4,14 @@ import pathlib
 import re
 
 import numpy as np
+import pytest
 
 from dqnav.__main__ import DEFAULT_ALGORITHMS, main
 
 README = pathlib.Path(__file__).parent.parent / "README.md"
 
 
+@pytest.mark.slow
 def test_default_job_prints_an_accuracy_table_with_the_promised_orders(capsys):
     assert main(["--steps", "50", "100"]) == 0
     out = capsys.readouterr().out

@@ -230,6 +230,7 @@ def _loss(alg_C, p, b, **kw):
     return jnp.sum(traj.velocity_I[-1] ** 2) + jnp.sum(traj.attitude[-1, 1:] ** 2)
 
 
+@pytest.mark.slow
 def test_gradients_through_the_trajectory_match_finite_differences():
     motion = dqnav.motions.random_smooth(seed=31, rate_scale=2.0, accel_scale=2.0)
     p, b = dqnav.increments(motion.omega, motion.accel, 0.0, 0.05, 40)

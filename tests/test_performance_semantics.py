@@ -126,6 +126,7 @@ def _loss(C, p, b, **kw):
     return jnp.sum(traj.velocity_I**2) + jnp.sum(traj.attitude[..., 1:] ** 2)
 
 
+@pytest.mark.slow
 def test_gradient_fused_reference_and_checkpointing():
     alg = dqnav.lebedev(2, 1, 0, 2, 1)
     p, b = _increments(alg, (2,), 15)

@@ -288,6 +288,7 @@ def test_error_terms_uncompensated_is_the_coning_term():
     assert f"-2/3 (a × ω{dot} + ω × a{dot})" in text
 
 
+@pytest.mark.slow
 def test_error_terms_recover_formula_2_5():
     rng = np.random.default_rng(0)
     chosen = []
