@@ -457,7 +457,7 @@ class _Blocks:
         rows = steps * self.k + self.h
         return tuple(jnp.zeros_like(like, shape=(rows * 3 + 1, self.wide)) for _ in range(2))
 
-    def factors(self, algorithm, xp, xb, steps, bufs=()):
+    def factors(self, algorithm, xp, xb, steps, bufs):
         """ϑ of the block's steps, 8 × (steps, lanes), from slabs (size, steps k + h, 3), and
         the staging buffers (see :meth:`buffers`) updated.
 
@@ -472,22 +472,22 @@ class _Blocks:
                 [xt[a : a + (steps - 1) * k + 1 : k, j] for j in range(3)] for a in range(h + k)
             ]
 
-        def transposed(x):  # (size, R, 3) → (R · 3, lanes)
+        def transposed(x, lanes):  # (size, R, 3) → (R · 3, lanes), padding lanes 0
             x = x.reshape(size, R * 3)
-            if wide > size and not bufs:
-                x = jnp.pad(x, ((0, wide - size), (0, 0)))
+            if lanes > size:
+                x = jnp.pad(x, ((0, lanes - size), (0, 0)))
             return jnp.transpose(x)
 
         C = jnp.asarray(algorithm.C).astype(xp.dtype)
         D = C - C.T
-        if bufs:  # the transposes written once into the buffers, read from there
+        if bufs:  # the transposes written once into the buffers (lanes ≥ size stay 0)
             bufs = tuple(
-                jax.lax.dynamic_update_slice(u, transposed(x), (0, 0))
+                jax.lax.dynamic_update_slice(u, transposed(x, size), (0, 0))
                 for u, x in zip(bufs, (xp, xb), strict=True)
             )
             P, Bv = (rows(u[: R * 3]) for u in bufs)
         else:  # XLA fuses each transpose into its consumers
-            P, Bv = rows(transposed(xp)), rows(transposed(xb))
+            P, Bv = rows(transposed(xp, wide)), rows(transposed(xb, wide))
         phi, phi0 = _bilinear_phi(D, k, h, P, Bv)
         if h + k >= _MATERIALIZE_PHI0_FROM:
             phi0 = _materialize(phi0)
