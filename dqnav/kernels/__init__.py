@@ -5,7 +5,7 @@ on eight component arrays: (2.2)/(2.6), exp_dual, products, renormalisation), ``
 (windows and rotation vectors of every step), ``_chains`` (sequential, associative and
 chunked chains over precomputed factors: the two-stage path), ``_tiles`` (batch tiles and
 blocks), ``_blocked`` (the blocked kernel: fast forward, autodiff-ready variant, the default
-entry point), ``_adjoint`` (its hand-assembled reverse mode), ``_chunked`` (the chunked method
+entry point), ``_blocked_vjp`` (its hand-assembled reverse mode), ``_chunked`` (the chunked method
 on the blocked kernel), ``_reference`` (the DualQuaternion reference path), ``_adjoints``
 (the adjoint strategy objects), ``_dispatch`` (picks a kernel), ``_variants``.
 
@@ -31,12 +31,12 @@ Exported here, for benchmarks and experiments (implementation variants, not stab
 algorithm's k and history, p and b increments (..., h + N k, 3).
 """
 
-from ._adjoint import blocked_bilinear as blocked_bilinear
 from ._adjoints import BlockedAdjoint as BlockedAdjoint
 from ._adjoints import RecursiveCheckpointAdjoint as RecursiveCheckpointAdjoint
 from ._blocked import blocked_bilinear_checkpointed as blocked_bilinear_checkpointed
 from ._blocked import blocked_forward as blocked_forward
 from ._blocked import blocked_plain as blocked_plain
+from ._blocked_vjp import blocked_bilinear as blocked_bilinear
 from ._chains import chain_associative as chain_associative
 from ._chains import chain_chunked as chain_chunked
 from ._chains import chain_scan as chain_scan

@@ -14,9 +14,9 @@ import dataclasses
 import jax.numpy as jnp
 
 from .._dual_quaternion import DualQuaternion
-from ._adjoint import blocked_bilinear
 from ._adjoints import DEFAULT_ADJOINT, BlockedAdjoint, RecursiveCheckpointAdjoint
 from ._blocked import blocked_bilinear_checkpointed
+from ._blocked_vjp import blocked_bilinear
 from ._chains import chain_associative, chain_chunked, chain_scan, step_factors8
 from ._chunked import chunked_bilinear, default_chunk
 from ._reference import reference_states
