@@ -496,11 +496,13 @@ def test_bad_input_is_refused_with_the_argument_named():
         nav.navigate("lebedev", good, good, 0.01, x0)
     with pytest.raises(ValueError, match="gravity_every must be a positive int"):
         nav.navigate(alg, good, good, 0.01, x0, gravity_every=0)
-    with pytest.raises(ValueError, match="p \\(gyro increments\\)|dtheta|finite"):
+    with pytest.raises(
+        ValueError, match=r"dtheta \(gyro increments\) contains NaN or inf.*\[2, 1\]"
+    ):
         nav.navigate(alg, good.at[2, 1].set(jnp.nan), good, 0.01, x0)
     with pytest.raises(ValueError, match="lat must be in \\[-90, 90\\]"):
         nav.initial_state(91.0, 0.0, 0.0)
-    with pytest.raises(ValueError, match="velocity_ned must be finite"):
+    with pytest.raises(ValueError, match="velocity_ned contains NaN or infinite values"):
         nav.initial_state(1.0, 0.0, 0.0, [jnp.inf, 0, 0])
     with pytest.raises(ValueError, match="quaternion must be a unit quaternion"):
         nav.initial_state(1.0, 0.0, 0.0, quaternion=[1.0, 1.0, 0, 0])
@@ -510,3 +512,28 @@ def test_bad_input_is_refused_with_the_argument_named():
         nav.initial_state(1.0, 0.0, 0.0, ecef=[1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="gyro_bias must be a scalar or have shape"):
         nav.sensor_errors(gyro_bias=[1.0, 2.0])
+
+
+def test_non_finite_increments_refused_under_eager_grad_vmap_and_checked():
+    """navigate's value checks are dqnav's own: they see through eager grad/vmap tracers and
+    run under jit inside dqnav.checked; a plain jit computes without them (NaN in, NaN out)."""
+    alg = dqnav.lebedev(1, 1, 0, 0, -1)
+    x0 = nav.initial_state(10.0, 0.0, 0.0)
+    good = jnp.full((5, 3), 1e-3)
+    bad = good.at[2, 1].set(jnp.nan)
+
+    def final_x(dv):
+        return nav.navigate(alg, good, dv, 0.01, x0).ecef[-1, 0]
+
+    msg = r"dv \(accelerometer increments\) contains NaN or infinite values"
+    with pytest.raises(ValueError, match=msg + r".*first at index \[2, 1\]"):
+        jax.grad(final_x)(bad)
+    with pytest.raises(ValueError, match=msg + r".*first at index \[1, 2, 1\]"):
+        jax.vmap(final_x)(jnp.stack([good, bad]))
+    assert np.all(np.isfinite(np.asarray(jax.grad(final_x)(good))))
+    err, _ = jax.jit(dqnav.checked(final_x))(bad)
+    with pytest.raises(ValueError, match=msg):
+        err.throw()
+    err, out = jax.jit(dqnav.checked(final_x))(good)
+    assert err.get() is None and np.isfinite(float(out))
+    assert np.isnan(float(jax.jit(final_x)(bad)))

@@ -6,6 +6,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .._quaternion import qconj, qmul, qrotate
 from ._earth import WGS84, Earth
@@ -16,7 +17,7 @@ from ._frames import (
     quaternion_to_rph,
     rph_to_quaternion,
 )
-from ._validate import as_float_array, broadcast_batch, check_finite, check_vectors, is_concrete
+from ._validate import as_float_array, broadcast_batch, check_finite, check_vectors, concrete_value
 
 __all__ = ["NavState", "initial_state"]
 
@@ -147,8 +148,9 @@ def initial_state(
         for name, v in (("lat", lat_d), ("lon", lon_d), ("alt", alt_m)):
             check_finite(v, name)
         broadcast_batch({"lat": lat_d.shape, "lon": lon_d.shape, "alt": alt_m.shape})
-        if is_concrete(lat_d) and bool(jnp.any(jnp.abs(lat_d) > 90)):
-            raise ValueError(f"lat must be in [-90, 90] degrees, got {lat_d}")
+        lat_now = concrete_value(lat_d)
+        if lat_now is not None and np.any(np.abs(np.asarray(lat_now)) > 90):
+            raise ValueError(f"lat must be in [-90, 90] degrees, got {np.asarray(lat_now)}")
         lat_r, lon_r = jnp.deg2rad(lat_d), jnp.deg2rad(lon_d)
         r = geodetic_to_ecef_rad(lat_r, lon_r, alt_m, earth)
     q_en = ned_to_ecef_quaternion_rad(lat_r, lon_r)
@@ -192,9 +194,11 @@ def initial_state(
 
 
 def _check_unit(q, name):
-    if is_concrete(q):
+    q_now = concrete_value(q)
+    if q_now is not None:
         eps = float(jnp.finfo(q.dtype).eps)
-        dev = jnp.max(jnp.abs(jnp.sum(q * q, axis=-1) - 1)) if q.size else 0.0
+        q_now = np.asarray(q_now)
+        dev = np.max(np.abs(np.sum(q_now * q_now, axis=-1) - 1)) if q_now.size else 0.0
         if float(dev) > 1e3 * eps:
             raise ValueError(
                 f"{name} must be a unit quaternion (scalar first), |q|² deviates from 1 by "

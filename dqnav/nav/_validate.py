@@ -1,4 +1,11 @@
-"""Input checks for dqnav.nav: shapes, dtypes and finite values, each error naming its argument."""
+"""Input checks for dqnav.nav: shapes, dtypes and finite values, each error naming its argument.
+
+The value checks are the library's own (:mod:`dqnav._checks`): they run whenever the values
+are known — concrete arrays and the tracers of eager ``jax.grad``, ``jax.jvp`` and
+``jax.vmap`` — and, under ``jit``, inside ``dqnav.checked`` (``checkify``). This module adds
+only what navigation needs on top: real floating arrays of a given trailing size, and the
+static positive step ``dt``.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +13,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._checks import check_batch_shapes, check_finite, concrete_value, is_concrete
 
-def is_concrete(x) -> bool:
-    """True when the values of ``x`` are known now (not a tracer of jit, vmap, grad or jvp)."""
-    return not isinstance(x, jax.core.Tracer)
+__all__ = [
+    "as_float_array",
+    "broadcast_batch",
+    "check_finite",
+    "check_positive_scalar",
+    "check_vectors",
+    "concrete_value",
+    "is_concrete",
+]
 
 
 def as_float_array(x, name: str, dtype=None):
@@ -31,17 +45,6 @@ def check_vectors(x, size: int, name: str, dtype=None):
     if arr.ndim == 0 or arr.shape[-1] != size:
         raise ValueError(f"{name} must have shape (..., {size}), got {tuple(arr.shape)}")
     return arr
-
-
-def check_finite(x, name: str):
-    """Refuse NaN or infinite entries when the values are known; name the first bad index."""
-    if not is_concrete(x):
-        return x
-    a = np.asarray(x)
-    if a.size and not np.all(np.isfinite(a)):
-        idx = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
-        raise ValueError(f"{name} must be finite, got {a[idx]} at index {idx}")
-    return x
 
 
 def check_positive_scalar(x, name: str) -> float:
@@ -67,8 +70,4 @@ def check_positive_scalar(x, name: str) -> float:
 
 def broadcast_batch(shapes: dict[str, tuple[int, ...]]) -> tuple[int, ...]:
     """Broadcast named batch shapes; a ValueError names them all when they do not broadcast."""
-    try:
-        return tuple(np.broadcast_shapes(*shapes.values()))
-    except ValueError:
-        listed = ", ".join(f"{k} {tuple(v)}" for k, v in shapes.items())
-        raise ValueError(f"batch shapes do not broadcast: {listed}") from None
+    return check_batch_shapes(**shapes)
