@@ -42,39 +42,48 @@ def _lagrange_weights(nodes, a: float, b: float) -> np.ndarray:
     return np.linalg.solve(V, moments)
 
 
-def _stencil(l: int, a: float, b: float, N: int):
-    """Four (or N + 1) sample indices around step l and weights for ∫ over [l + a, l + b]."""
-    npts = min(4, N + 1)
-    start = int(np.clip(l - 1, 0, N + 1 - npts))
-    nodes = np.arange(start, start + npts)
-    w = _lagrange_weights(nodes - l, a, b)
-    return np.pad(nodes, (0, 4 - npts), mode="edge"), np.pad(w, (0, 4 - npts))
+def _cubic_means(W, a: float, b: float, first: bool = True, last: bool = True):
+    """(1/H) ∫ W dt over [t_l + aH, t_l + bH] for every step l of a window of W, (..., S, 3).
 
-
-def _cubic_means(W, a: float, b: float):
-    """(1/H) ∫ W dt over [t_l + aH, t_l + bH] for every step l = 0 … N − 1, (..., N, 3).
-
-    From the samples W (..., N + 1, 3) at the step boundaries, by the cubic through the
-    samples l − 1 … l + 2 (one-sided at the two ends; the polynomial through all samples
-    when N < 3): fourth order in H.
+    From the samples W (..., P, 3) at the step boundaries, by the cubic through the
+    samples l − 1 … l + 2 (one-sided at the run's two ends; the polynomial through all
+    samples when the run has N < 3 steps): fourth order in H. ``first``/``last``: the
+    window starts at the run's first sample / ends at its last one. A window that does not
+    start the run begins two samples before its first step (the one-sided end stencil
+    reaches two back); one that does not end it goes one sample past its last step's end
+    (and, starting the run, holds at least four samples). One-shot: ``first = last = True``,
+    S = N = P − 1; windows of a run split anywhere give the same rows.
     """
-    N = W.shape[-2] - 1
+    P = W.shape[-2]
     scale = 1.0 / (b - a)
 
-    def row(l):
-        idx, w = _stencil(l, a, b, N)
-        return sum(float(wi * scale) * W[..., i, :] for i, wi in zip(idx, w, strict=True) if wi)
+    def row(nodes, l):
+        """The mean over the step starting at window index l, by the cubic through nodes."""
+        w = _lagrange_weights(np.asarray(nodes) - l, a, b)
+        return sum(float(wi * scale) * W[..., i, :] for i, wi in zip(nodes, w, strict=True) if wi)
 
-    if N < 3:
-        return jnp.stack([row(l) for l in range(N)], axis=-2)
-    w = _lagrange_weights([-1, 0, 1, 2], a, b) * scale
-    mid = (
-        float(w[0]) * W[..., 0 : N - 2, :]
-        + float(w[1]) * W[..., 1 : N - 1, :]
-        + float(w[2]) * W[..., 2:N, :]
-        + float(w[3]) * W[..., 3 : N + 1, :]
-    )
-    return jnp.concatenate([row(0)[..., None, :], mid, row(N - 1)[..., None, :]], axis=-2)
+    if first and last and P < 4:
+        return jnp.stack([row(range(P), l) for l in range(P - 1)], axis=-2)
+    lo = 0 if first else 2  # window index where the first step starts
+    hi = P - 1 if last else P - 2  # window index where the last step ends
+    parts = []
+    s_lo, s_hi = lo, hi  # steps with the centred stencil start at s_lo … s_hi − 1
+    if first:
+        parts.append(row([0, 1, 2, 3], 0)[..., None, :])
+        s_lo = 1
+    if last:
+        s_hi = hi - 1
+    if s_hi > s_lo:
+        w = _lagrange_weights([-1, 0, 1, 2], a, b) * scale
+        parts.append(
+            float(w[0]) * W[..., s_lo - 1 : s_hi - 1, :]
+            + float(w[1]) * W[..., s_lo:s_hi, :]
+            + float(w[2]) * W[..., s_lo + 1 : s_hi + 1, :]
+            + float(w[3]) * W[..., s_lo + 2 : s_hi + 2, :]
+        )
+    if last:
+        parts.append(row(range(hi - 3, hi + 1), hi - 1)[..., None, :])
+    return jnp.concatenate(parts, axis=-2)
 
 
 def _by_interval(x, L: int, m: int):
@@ -123,6 +132,54 @@ def _default_gravity_every(H: float) -> int:
     return max(1, int(round(0.1 / H)))
 
 
+# ------------------------------------------------------------------------- arguments
+def _check_run(algorithm, x0, earth, dt):
+    """(earth, dt, k, history) of a run, each refused with a message naming it."""
+    if not isinstance(x0, NavState):
+        raise TypeError(
+            f"x0 must be a NavState (dqnav.nav.initial_state(...)), got {type(x0).__name__}"
+        )
+    earth = x0.earth if earth is None else earth
+    if not isinstance(earth, Earth):
+        raise TypeError(f"earth must be a dqnav.nav.Earth, got {type(earth).__name__}")
+    dt = check_positive_scalar(dt, "dt")
+    try:
+        k, history = int(algorithm.k), int(algorithm.history)
+    except AttributeError:
+        raise TypeError(
+            f"algorithm must be a dqnav algorithm (static k, history, dual_rotation_vector), "
+            f"got {type(algorithm).__name__}"
+        ) from None
+    return earth, dt, k, history
+
+
+def _check_increments(dtheta, dv, dtype=None):
+    """Gyro and accelerometer increments (..., n, 3) of one shape, finite."""
+    dtheta = check_vectors(dtheta, 3, "dtheta (gyro increments)", dtype)
+    dv = check_vectors(dv, 3, "dv (accelerometer increments)", dtheta.dtype)
+    if dtheta.ndim < 2 or dtheta.shape != dv.shape:
+        raise ValueError(
+            f"dtheta and dv must both have shape (..., n, 3), got {tuple(dtheta.shape)} "
+            f"and {tuple(dv.shape)}"
+        )
+    check_finite(dtheta, "dtheta (gyro increments)")
+    check_finite(dv, "dv (accelerometer increments)")
+    return dtheta, dv
+
+
+def _gravity_every(gravity_every, H: float) -> int:
+    """Steps per gravitation interval (before the cap at the run's N steps)."""
+    if gravity_every is None:
+        return _default_gravity_every(H)
+    if (
+        isinstance(gravity_every, bool)
+        or not isinstance(gravity_every, (int, np.integer))
+        or gravity_every < 1
+    ):
+        raise ValueError(f"gravity_every must be a positive int, got {gravity_every!r}")
+    return int(gravity_every)
+
+
 def navigate(
     algorithm,
     dtheta,
@@ -162,31 +219,11 @@ def navigate(
     Returns:
         A :class:`NavTrajectory` of N + 1 states (views ``lat``, ``lon``, ``alt``,
         ``velocity_ned``, ``quaternion`` body → NED, ``rph``, ``ecef``).
+
+    A log too long for memory: :func:`navigate_chunks` (the same arithmetic, chunk by chunk).
     """
-    if not isinstance(x0, NavState):
-        raise TypeError(
-            f"x0 must be a NavState (dqnav.nav.initial_state(...)), got {type(x0).__name__}"
-        )
-    earth = x0.earth if earth is None else earth
-    if not isinstance(earth, Earth):
-        raise TypeError(f"earth must be a dqnav.nav.Earth, got {type(earth).__name__}")
-    dt = check_positive_scalar(dt, "dt")
-    dtheta = check_vectors(dtheta, 3, "dtheta (gyro increments)")
-    dv = check_vectors(dv, 3, "dv (accelerometer increments)", dtheta.dtype)
-    if dtheta.ndim < 2 or dtheta.shape != dv.shape:
-        raise ValueError(
-            f"dtheta and dv must both have shape (..., n, 3), got {tuple(dtheta.shape)} "
-            f"and {tuple(dv.shape)}"
-        )
-    check_finite(dtheta, "dtheta (gyro increments)")
-    check_finite(dv, "dv (accelerometer increments)")
-    try:
-        k, history = int(algorithm.k), int(algorithm.history)
-    except AttributeError:
-        raise TypeError(
-            f"algorithm must be a dqnav algorithm (static k, history, dual_rotation_vector), "
-            f"got {type(algorithm).__name__}"
-        ) from None
+    earth, dt, k, history = _check_run(algorithm, x0, earth, dt)
+    dtheta, dv = _check_increments(dtheta, dv)
     n = dtheta.shape[-2]
     if n < history + k or (n - history) % k:
         raise ValueError(
@@ -194,16 +231,7 @@ def navigate(
             f"{history}, k = {k} and N >= 1"
         )
     N = (n - history) // k
-    if gravity_every is None:
-        m = min(_default_gravity_every(k * dt), N)
-    else:
-        if (
-            isinstance(gravity_every, bool)
-            or not isinstance(gravity_every, (int, np.integer))
-            or gravity_every < 1
-        ):
-            raise ValueError(f"gravity_every must be a positive int, got {gravity_every!r}")
-        m = min(int(gravity_every), N)
+    m = min(_gravity_every(gravity_every, k * dt), N)
 
     batch = broadcast_batch({"increments": dtheta.shape[:-2], "x0": x0.shape})
     leaves, treedef = jax.tree_util.tree_flatten(algorithm)
@@ -215,34 +243,60 @@ def navigate(
     return NavTrajectory(*out, earth)
 
 
-def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
-    earth, dt, k, m, N, method, treedef = static
-    algorithm = jax.tree_util.tree_unflatten(treedef, leaves)
-    H = k * dt
-    n = dtheta.shape[-2]
+# ---------------------------------------------------------------------------- stages
+# navigate runs the four stages below on the whole log at once; navigate_chunks runs the
+# same functions on windows of it (_streaming.py).
+def _prepare(dtheta, dv, x0, sensor_errors, dt, batch):
+    """Compensated, broadcast increments and the initial ECEF state in their dtype."""
     if sensor_errors is not None:
         dtheta, dv = sensor_errors.compensate(dtheta, dv, dt)
     dtype = dtheta.dtype
+    n = dtheta.shape[-2]
     dtheta = jnp.broadcast_to(dtheta, (*batch, n, 3))
     dv = jnp.broadcast_to(dv, (*batch, n, 3))
     r0 = jnp.broadcast_to(x0.ecef.astype(dtype), (*batch, 3))
     v0 = jnp.broadcast_to(x0.velocity_ecef.astype(dtype), (*batch, 3))
     q0 = jnp.broadcast_to(x0.quaternion_eb.astype(dtype), (*batch, 4))
+    return dtheta, dv, r0, v0, q0
 
-    # 1. θ from the body increments alone (inertial frame i = ECEF at t = 0).
-    theta0 = DualQuaternion.from_attitude_velocity(q0, jnp.zeros_like(r0))
+
+def _thrust(algorithm, dtheta, dv, theta0, method="scan", adjoint=None):
+    """Stage 1: θ from the body increments alone (inertial frame i = ECEF at t = 0).
+
+    Returns Λ (..., N + 1, 4), W_I (..., N + 1, 3) and θ at the step ends."""
     options = {} if adjoint is None else {"adjoint": adjoint}
     traj = integrate(algorithm, dtheta, dv, theta0, method=method, **options)
-    Lam, W = traj.attitude, traj.velocity_I  # (..., N + 1, 4), (..., N + 1, 3)
+    return traj.attitude, traj.velocity_I, traj.theta
+
+
+def _inertial_start(earth: Earth, r0, v0):
+    """The low-rate recurrence's initial carry (r_i, V_i, g_i) at t = 0."""
+    V_i0 = v0 + earth.rate * jnp.stack([-r0[..., 1], r0[..., 0], jnp.zeros_like(r0[..., 2])], -1)
+    G_start = _gravitation_inertial(earth, r0, jnp.zeros((), r0.dtype))
+    return r0, V_i0, G_start
+
+
+def _intervals(earth: Earth, W, means, halves, H: float, m: int, n0, carry):
+    """Stages 2–3 on consecutive gravitation intervals: inertial r, V at their step ends.
+
+    W (..., S + 1, 3): the thrust velocity at the boundaries of S steps starting at
+    interval ``n0`` (an int, possibly traced); ``means``, ``halves`` (..., S, 3): the
+    :func:`_cubic_means` of W over each step and over its first half (None when no interval
+    has an odd size); ``carry`` = (r, V, g) inertial at the first node. The intervals have
+    ``m`` steps but the last, which has the S mod m left. Returns r_i, V_i (..., S, 3) and
+    the carry at the last node.
+    """
+    dtype = W.dtype
+    S = W.shape[-2] - 1
 
     # 2. Thrust integrals per interval: D(τ) = ∫ (W − W(T_n)) dτ, ΔW(τ) = W − W(T_n).
     #    Layout (..., L, m, 3): interval n, step l = n m + i (the tail interval zero-padded).
-    L_full, rem = divmod(N, m)
+    L_full, rem = divmod(S, m)
     L = L_full + (rem > 0)
     W_start = W[..., : L * m : m, :]  # (..., L, 3): W(T_n)
-    W_end = jnp.concatenate([W[..., m : L_full * m + 1 : m, :], W[..., N:, :]], axis=-2)[..., :L, :]
+    W_end = jnp.concatenate([W[..., m : L_full * m + 1 : m, :], W[..., S:, :]], axis=-2)[..., :L, :]
     dW_end = W_end - W_start
-    c = _by_interval(_cubic_means(W, 0.0, 1.0), L, m) - W_start[..., None, :]
+    c = _by_interval(means, L, m) - W_start[..., None, :]
     Dcum = H * jnp.cumsum(c, axis=-2)  # D at the end of step i of each interval
     dW = _by_interval(W[..., 1:, :], L, m) - W_start[..., None, :]
 
@@ -254,9 +308,8 @@ def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
         out = x_cum[..., q - 1, :] if q else jnp.zeros_like(x_cum[..., 0, :])
         return out if size % 2 == 0 else out + half
 
-    halves = None
     if any(sz % 2 for sz in sizes):
-        hm = _by_interval(_cubic_means(W, 0.0, 0.5), L, m) - W_start[..., None, :]
+        hm = _by_interval(halves, L, m) - W_start[..., None, :]
         halves = 0.5 * H * hm  # ∫ over the first half of each step of (W − W(T_n))
     D_mid = []
     if L_full:
@@ -273,10 +326,7 @@ def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
     )
 
     # 3. The low-rate recurrence for position and velocity under gravitation.
-    r_i0 = r0
-    V_i0 = v0 + earth.rate * jnp.stack([-r0[..., 1], r0[..., 0], jnp.zeros_like(r0[..., 2])], -1)
-    G_start = _gravitation_inertial(earth, r_i0, jnp.zeros((), dtype))
-    T = jnp.arange(L, dtype=dtype) * (m * H)
+    T = (n0 + jnp.arange(L)).astype(dtype) * (m * H)
     node_first = lambda x: jnp.moveaxis(x, -2, 0)  # noqa: E731
 
     def body(carry, xs):
@@ -286,7 +336,6 @@ def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
         return (r1, V1, G1), (r, V, G0, E_M, F_M, G1)
 
     xs = (T, node_first(D_mid), node_first(D_end), node_first(dW_end))
-    carry = (r_i0, V_i0, G_start)
     outs = []
     if L_full:
         carry, ys = jax.lax.scan(body, carry, jax.tree_util.tree_map(lambda x: x[:L_full], xs))
@@ -296,6 +345,7 @@ def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
         tail = jax.tree_util.tree_map(lambda x: x[L_full], xs)
         r1, V1, G1, E_M, F_M = _rkn_step(earth, r, V, G0, tail[0], rem * H, *tail[1:])
         outs.append(jax.tree_util.tree_map(lambda x: x[None], (r, V, G0, E_M, F_M, G1)))
+        carry = (r1, V1, G1)
     nodes = jax.tree_util.tree_map(lambda *xs_: jnp.concatenate(xs_, axis=0), *outs)
     r_n, V_n, G_n, E_M, F_M, G_1 = (jnp.moveaxis(x, 0, -2)[..., None, :] for x in nodes)
 
@@ -320,19 +370,44 @@ def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
         parts.append(interpolate(slice(0, L_full), m))
     if rem:
         parts.append(interpolate(slice(L_full, L), rem))
-    r_i = jnp.concatenate([p[0] for p in parts], axis=-3).reshape(*batch, L * m, 3)[..., :N, :]
-    V_i = jnp.concatenate([p[1] for p in parts], axis=-3).reshape(*batch, L * m, 3)[..., :N, :]
-    r_i = jnp.concatenate([r_i0[..., None, :], r_i], axis=-2)
-    V_i = jnp.concatenate([V_i0[..., None, :], V_i], axis=-2)
+    batch = W.shape[:-2]
+    r_i = jnp.concatenate([p[0] for p in parts], axis=-3).reshape(*batch, L * m, 3)[..., :S, :]
+    V_i = jnp.concatenate([p[1] for p in parts], axis=-3).reshape(*batch, L * m, 3)[..., :S, :]
+    return r_i, V_i, carry
 
-    # 4. Back to ECEF at each step time.
-    t = jnp.arange(N + 1, dtype=dtype) * H
+
+def _to_ecef(earth: Earth, t, r_i, V_i, Lam):
+    """Stage 4: inertial r, V and Λ = q_ib back to ECEF at the times t (...) since the start."""
     r_e = _rot_z(r_i, -earth.rate * t)
     v_e = _rot_z(V_i, -earth.rate * t)
     v_e = v_e - earth.rate * jnp.stack([-r_e[..., 1], r_e[..., 0], jnp.zeros_like(r_e[..., 2])], -1)
     q_ei = axis_quaternion(-earth.rate * t, 2)
-    q_eb = qmul(q_ei, Lam)
-    return t, r_e, v_e, q_eb
+    return r_e, v_e, qmul(q_ei, Lam)
+
+
+def _needs_halves(S: int, m: int) -> bool:
+    """Whether any of the intervals of S steps (m each, the last S mod m) has an odd size."""
+    L_full, rem = divmod(S, m)
+    return bool((L_full and m % 2) or rem % 2)
+
+
+def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
+    earth, dt, k, m, N, method, treedef = static
+    algorithm = jax.tree_util.tree_unflatten(treedef, leaves)
+    H = k * dt
+    dtheta, dv, r0, v0, q0 = _prepare(dtheta, dv, x0, sensor_errors, dt, batch)
+    dtype = dtheta.dtype
+
+    theta0 = DualQuaternion.from_attitude_velocity(q0, jnp.zeros_like(r0))
+    Lam, W, _ = _thrust(algorithm, dtheta, dv, theta0, method, adjoint)
+    halves = _cubic_means(W, 0.0, 0.5) if _needs_halves(N, m) else None
+    start = _inertial_start(earth, r0, v0)
+    r_i, V_i, _ = _intervals(earth, W, _cubic_means(W, 0.0, 1.0), halves, H, m, 0, start)
+    r_i = jnp.concatenate([start[0][..., None, :], r_i], axis=-2)
+    V_i = jnp.concatenate([start[1][..., None, :], V_i], axis=-2)
+
+    t = jnp.arange(N + 1, dtype=dtype) * H
+    return (t, *_to_ecef(earth, t, r_i, V_i, Lam))
 
 
 _run_jit = jax.jit(_run, static_argnums=(0, 6))
