@@ -27,6 +27,7 @@ from ._sensors import sensor_errors as sensor_errors
 from ._sensors import sensor_noise as sensor_noise
 from ._state import NavState as NavState
 from ._state import initial_state as initial_state
+from ._streaming import navigate_chunks as navigate_chunks
 from ._trajectory import NavTrajectory as NavTrajectory
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "NavTrajectory",
     "initial_state",
     "navigate",
+    "navigate_chunks",
     "geodetic_to_ecef",
     "ecef_to_geodetic",
     "ned_to_ecef_quaternion",
