@@ -420,3 +420,44 @@ def test_other_column_names_and_units_by_option_give_the_same_result(tmp_path, c
         assert main([*argv, "--out", str(outs[-1]), "--quiet", "--no-cache"]) == 0
     capsys.readouterr()
     np.testing.assert_allclose(_table(outs[1])[2], _table(outs[0])[2], rtol=0, atol=1e-12)
+
+
+def test_navigate_streamed_in_small_chunks_equals_the_one_shot_library_call(
+    tmp_path, capsys, monkeypatch
+):
+    """`dqnav navigate` streams (the file read 13 rows at a time, integration calls of 7
+    steps, gravitation intervals of 5: seams inside them) and writes what one call of
+    dqnav.nav.navigate on the whole log gives, to rounding: 64 eps of position (a, in degrees
+    and metres), velocity (ω a) and attitude (rad); the row times are the log's own."""
+    import jax.numpy as jnp
+
+    import dqnav
+    from dqnav import io, nav
+    from dqnav.cli import _common
+
+    opener = _common.open_reader
+    monkeypatch.setattr(_common, "open_reader", lambda args: opener(args, chunk_rows=13))
+
+    out = tmp_path / "nav.csv"
+    initial = "30,120,50,1,2,0,1,2,30"
+    argv = ["navigate", str(BOSCH), "--initial", initial, "--out", str(out), "--quiet"]
+    assert main([*argv, "--chunk-steps", "7", "--no-cache"]) == 0
+    capsys.readouterr()
+    _, _, got = _table(out)
+
+    log = io.read_log(BOSCH, rule="cubic")
+    alg = dqnav.lebedev(2, 1, 0, 2, 1)  # the default
+    used = (len(log) // 2) * 2
+    x0 = nav.initial_state(30, 120, 50, velocity_ned=jnp.asarray([1.0, 2, 0]), rph=[1.0, 2, 30])
+    tr = nav.navigate(alg, log.gyro[:used], log.accel[:used], float(np.median(log.dt)), x0)
+    want = np.column_stack([tr.lat, tr.lon, tr.alt, tr.velocity_ned, tr.rph, tr.quaternion]).astype(
+        np.float64
+    )
+    assert got.shape == (used // 2 + 1, 14)
+    np.testing.assert_allclose(got[1:, 0], log.time[1:used:2], rtol=0, atol=0)
+    eps, a = np.finfo(np.float64).eps, 6.378e6
+    deg = 64 * eps * 180 / np.pi
+    atol = [deg, deg, 64 * eps * a] + [64 * eps * 7.3e-5 * a] * 3 + [deg] * 3 + [64 * eps] * 4
+    excess = np.abs(got[:, 1:] - want) / np.array(atol)
+    assert excess.max() <= 1, np.unravel_index(np.argmax(excess), excess.shape)
+    assert np.ptp(got[:, 9]) > 300  # the log's one turn: the test sees a real motion

@@ -122,6 +122,79 @@ def test_npz_and_parquet(tmp_path):
     assert log2.unit == "row"
 
 
+@pytest.mark.parametrize("save", [np.savez, np.savez_compressed])
+def test_npz_members_are_read_chunk_by_chunk_in_bounded_memory(tmp_path, save):
+    """Stored or deflated, an NPZ's arrays are streamed: the peak of Python-traced memory
+    (NumPy's allocations included) while reading 1000-row chunks of a 16 MB archive stays
+    below 1/8 of it, and the chunks join to the arrays exactly."""
+    import tracemalloc
+
+    n = 250_000
+    t = 0.01 * np.arange(1, n + 1)
+    p = np.sin(np.arange(3 * n, dtype=np.float64)).reshape(n, 3)
+    f = tmp_path / "big.npz"
+    save(f, time=t, theta=p, dv=2 * p)
+    whole = t.nbytes + 2 * p.nbytes
+    reader = io.open_log(f, chunk_rows=1000)
+    tracemalloc.start()
+    sums, rows, first = np.zeros(3), 0, None
+    for chunk in reader.chunks():
+        assert len(chunk) <= 1000
+        first = first if first is not None else chunk.gyro[:3].copy()
+        sums += chunk.accel.sum(axis=0)
+        rows += len(chunk)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert rows == n and peak < whole / 8, (peak, whole)
+    np.testing.assert_array_equal(first, p[:3])
+    np.testing.assert_allclose(sums, 2 * p.sum(axis=0), rtol=1e-12)
+
+
+def test_npz_fortran_order_truncated_and_bad_members(tmp_path):
+    t, p, b = _increments()
+    f = tmp_path / "f.npz"
+    np.savez(f, time=t, theta=np.asfortranarray(p), dv=b)  # columns contiguous: read whole
+    log = io.read_log(f, chunk_rows=7)
+    np.testing.assert_array_equal(log.gyro, p)
+    np.testing.assert_array_equal(log.time, t)
+    g = tmp_path / "cut.npz"
+    np.savez(g, time=t, theta=p, dv=b)
+    raw = g.read_bytes()
+    import zipfile
+
+    with zipfile.ZipFile(g) as z:  # rewrite the archive with a short dv member
+        members = {n: z.read(n) for n in z.namelist()}
+    members["dv.npy"] = members["dv.npy"][:-8]
+    with zipfile.ZipFile(g, "w") as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+    with pytest.raises(io.LogError, match="truncated"):
+        io.read_log(g)
+    assert raw != g.read_bytes()
+    h = tmp_path / "obj.npz"
+    np.savez(h, time=t, theta=p, dv=b, note=np.array(["a"] * len(t)))
+    with pytest.raises(io.LogError, match="'note' is not numeric"):
+        io.read_log(h)
+
+
+def test_gnss_ins_sim_files_are_read_in_step_block_by_block(tmp_path):
+    import shutil
+
+    whole = io.read_log(DATA / "bosch")
+    reader = io.open_log(DATA / "bosch", chunk_rows=64)
+    chunks = list(reader.chunks())
+    assert max(len(c) for c in chunks) == 64 and sum(len(c) for c in chunks) == len(whole)
+    joined = io.concatenate(chunks)
+    for name in ("time", "gyro", "accel", "lines"):
+        np.testing.assert_array_equal(getattr(joined, name), getattr(whole, name))
+    d = tmp_path / "short"
+    shutil.copytree(DATA / "bosch", d)
+    lines = (d / "accel-0.csv").read_text().splitlines(keepends=True)
+    (d / "accel-0.csv").write_text("".join(lines[:-100]))
+    with pytest.raises(io.LogError, match="row counts differ"):
+        io.read_log(d, chunk_rows=64)
+
+
 def test_gnss_ins_sim_directory_real_log_reads_with_header_units():
     log = io.read_log(DATA / "bosch")
     raw = np.loadtxt(DATA / "bosch" / "gyro-0.csv", delimiter=",", skiprows=1)

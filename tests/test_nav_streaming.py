@@ -64,6 +64,19 @@ CASES = [
 ]
 
 
+def _start(dtype):
+    """An initial state and gyro biases (the same structures in every test: one compilation)."""
+    x0 = nav.initial_state(
+        45.0,
+        10.0,
+        300.0,
+        velocity_ned=jnp.asarray([80.0, -20.0, 1.0], dtype),
+        rph=jnp.asarray([2.0, -3.0, 40.0], dtype),
+        dtype=dtype,
+    )
+    return x0, nav.sensor_errors(gyro_bias=jnp.asarray([1e-5, -2e-5, 3e-5], dtype))
+
+
 def _algorithm(name):
     return dqnav.lebedev(1, 1, 0, -1, -2) if name == "history2" else dqnav.lebedev(2, 1, 0, 2, 1)
 
@@ -77,15 +90,7 @@ def test_split_anywhere_equals_one_shot(name, N, every, chunk, cuts):
     extra = alg.k - 1  # a partial step at the end: dropped
     dth, dv = _log(rng, n + extra, batch=(2,))
     dth, dv = jnp.asarray(dth, dtype), jnp.asarray(dv, dtype)
-    x0 = nav.initial_state(
-        45.0,
-        10.0,
-        300.0,
-        velocity_ned=jnp.asarray([80.0, -20.0, 1.0], dtype),
-        rph=jnp.asarray([2.0, -3.0, 40.0], dtype),
-        dtype=dtype,
-    )
-    errors = nav.sensor_errors(gyro_bias=jnp.asarray([1e-5, -2e-5, 3e-5], dtype))
+    x0, errors = _start(dtype)
     one = nav.navigate(
         alg, dth[:, :n], dv[:, :n], 0.01, x0, gravity_every=every, sensor_errors=errors
     )
@@ -110,28 +115,37 @@ def test_split_anywhere_equals_one_shot(name, N, every, chunk, cuts):
 
 def test_memory_bounded_by_the_chunks_not_the_log():
     """The step samples held at once stay within chunk_steps + one call's whole intervals
-    (here 3 ceil(8 / 3) = 9 steps) + 3 of overlap, whatever the log's length (the buffers
-    themselves, counted by the run)."""
-    alg = dqnav.lebedev(2, 1, 0, 2, 1)
-    rng = np.random.default_rng(1)
-    x0 = nav.initial_state(10.0, 0.0, 0.0)
+    (here 2 and 5) + 3 of overlap, whatever the log's length (the buffers themselves, counted
+    by the run). The "k2" case's structures and sizes: its compiled programs are reused."""
+    alg = _algorithm("k2")
+    dtype = jnp.result_type(float)
+    x0, errors = _start(dtype)
     held = {}
     for n_chunks in (3, 12):
-        dth, dv = _log(rng, 2 * 8 * n_chunks)
+        dth, dv = (
+            jnp.asarray(x, dtype) for x in _log(np.random.default_rng(1), 16 * n_chunks, (2,))
+        )
 
         def chunks(dth=dth, dv=dv, n_chunks=n_chunks):
             for i in range(n_chunks):  # a generator: the log is never whole in memory
-                yield dth[16 * i : 16 * (i + 1)], dv[16 * i : 16 * (i + 1)]
+                yield dth[:, 16 * i : 16 * (i + 1)], dv[:, 16 * i : 16 * (i + 1)]
 
         stats = {}
         last = None
         for piece in nav.navigate_chunks(
-            alg, chunks(), 0.01, x0, gravity_every=3, chunk_steps=8, stats=stats
+            alg,
+            chunks(),
+            0.01,
+            x0,
+            gravity_every=5,
+            chunk_steps=2,
+            sensor_errors=errors,
+            stats=stats,
         ):
             last = piece
         assert stats["steps"] == 8 * n_chunks and last.time[-1] == pytest.approx(0.16 * n_chunks)
         held[n_chunks] = stats["max_buffer_steps"]
-    assert max(held.values()) <= 8 + 9 + 3  # a 4× longer log, the same bound
+    assert max(held.values()) <= 2 + 5 + 3  # a 4× longer log, the same bound
 
 
 @pytest.mark.slow
@@ -147,9 +161,7 @@ def test_differentiable_like_the_one_shot():
 
     def streamed(x0):
         pieces = list(
-            nav.navigate_chunks(
-                alg, _split(dth, dv, [5, 9]), 0.01, x0, gravity_every=3, chunk_steps=2
-            )
+            nav.navigate_chunks(alg, _split(dth, dv, [5]), 0.01, x0, gravity_every=3, chunk_steps=4)
         )
         return pieces[-1].velocity_ned[-1, 0]
 

@@ -68,7 +68,9 @@ def run(args) -> int:
     points = _Decimated(PLOT_POINTS)
     writer = io.TableWriter(args.out, COLUMNS, comments(args, reader, alg)) if args.out else None
     bar = c.progress_bar(
-        args, reader.size, "B" if reader.format in ("kf-gins", "csv", "pyins") else "rows"
+        args,
+        reader.size,
+        "B" if reader.format in ("kf-gins", "csv", "pyins", "gnss-ins-sim") else "rows",
     )
     with bar, writer or contextlib.nullcontext() as w:
         done = 0

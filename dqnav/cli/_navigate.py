@@ -1,12 +1,17 @@
 """``dqnav navigate LOG --initial …``: Earth-referenced navigation (dqnav.nav) of a log.
 
-The whole log is read into memory (``dqnav.nav.navigate`` takes one array of increments and
-one sub-interval length dt), so its sampling must be uniform; ``dqnav attitude`` streams
-logs of any length. Output rows: the initial state at the start of the first increment,
-then one row per computation step at its end time.
+Streamed: the log is read chunk by chunk and navigated by :func:`dqnav.nav.navigate_chunks`
+(the one-shot :func:`dqnav.nav.navigate`'s arithmetic, the state carried across chunks), so
+memory is bounded by ``--chunk-steps`` and the reader's chunk whatever the log's length; the
+output rows, the reference errors and the plot's points are produced as the pieces come.
+The sampling must be uniform (one sub-interval dt: the median interval of the first chunk
+read, every later interval checked against it). Output rows: the initial state at the start
+of the first increment, then one row per computation step at its end time.
 """
 
 from __future__ import annotations
+
+import contextlib
 
 import numpy as np
 
@@ -87,25 +92,96 @@ def parse_initial(text):
     return v
 
 
-def _uniform_dt(log):
-    """The one sub-interval length of a uniformly sampled increment log (refused otherwise)."""
-    from dqnav.io import LogError
+class _Uniform:
+    """Checks that every interval of the log equals one dt (its first chunk's median)."""
 
-    intervals = log.dt if log.dt is not None else np.diff(log.time, prepend=np.nan)[1:]
-    rows = log.lines if log.dt is not None else log.lines[1:]
-    dt = float(np.median(intervals))
-    off = np.abs(intervals - dt) > UNIFORM * dt
-    if off.any():
-        i = int(np.argmax(off))
-        raise LogError(
-            log.path,
-            int(rows[i]),
-            f"interval {intervals[i]:.6g} s differs from the median {dt:.6g} s by more than "
-            f"{UNIFORM:g}: navigate needs uniform sampling (resample the log, or use "
-            "`dqnav attitude`)",
-            unit=log.unit,
+    def __init__(self):
+        self.dt = None
+        self.last_time = None  # the previous chunk's last row time
+
+    def __call__(self, log):
+        from dqnav.io import LogError
+
+        if log.dt is not None:
+            intervals, rows = log.dt, log.lines
+        elif self.last_time is None:
+            intervals, rows = np.diff(log.time), log.lines[1:]
+        else:
+            intervals, rows = np.diff(log.time, prepend=self.last_time), log.lines
+        if len(log):
+            self.last_time = float(log.time[-1])
+        if self.dt is None:
+            if not len(intervals):
+                return
+            self.dt = float(np.median(intervals))
+        off = np.abs(intervals - self.dt) > UNIFORM * self.dt
+        if off.any():
+            i = int(np.argmax(off))
+            raise LogError(
+                log.path,
+                int(rows[i]),
+                f"interval {intervals[i]:.6g} s differs from dt = {self.dt:.6g} s (the median "
+                f"of the first rows) by more than {UNIFORM:g}: navigate needs uniform sampling "
+                "(resample the log, or use `dqnav attitude`)",
+                unit=log.unit,
+            )
+
+
+def _increments(args, reader, dtype, uniform, times):
+    """The log's checked increment chunks, their rows' end times appended to ``times``."""
+    import jax.numpy as jnp
+
+    from dqnav import io
+
+    chunks = io.increment_chunks(reader, rule=args.rule, checks=c.checks(args))
+    held = []  # the first rows, until dt and the start time are known
+    for log in chunks:
+        uniform(log)
+        if not times.started:
+            held.append(log)
+            joined = io.concatenate(held) if len(held) > 1 else log
+            need = max(times.hist, 1 if joined.dt is not None else 2)
+            if uniform.dt is None or len(joined) < need:
+                continue
+            times.start(joined)
+            log, held = joined, []
+        times.add(log.time)
+        yield jnp.asarray(log.gyro, dtype), jnp.asarray(log.accel, dtype)
+    if held:  # too short to know dt or the start time
+        n = sum(len(x) for x in held)
+        raise c.CliError(
+            f"{args.log}: {n} increment row(s): the algorithm needs history + k = "
+            f"{times.hist + times.k} (and two rows for the interval when the log has no dt)"
         )
-    return dt
+
+
+class _Times:
+    """The log time of each output row (step ends), kept only until its row is out."""
+
+    def __init__(self, k, hist):
+        self.k, self.hist, self.started = k, hist, False
+        self.rows = np.zeros(0)  # row times from global row `offset` on
+        self.offset = 0
+        self.next_step = 0  # the next output row's step
+
+    def start(self, first):
+        from dqnav import io
+
+        self.started = True
+        self.t0 = float(first.time[self.hist - 1]) if self.hist else io.start_time(first)
+
+    def add(self, t):
+        self.rows = np.concatenate([self.rows, t])
+
+    def take(self, n):
+        """Times of the next n output rows (step 0: the initial state's time)."""
+        steps = self.next_step + np.arange(n)
+        ends = self.hist + self.k * steps - 1 - self.offset
+        out = np.where(steps == 0, self.t0, self.rows[np.maximum(ends, 0)])
+        self.next_step += n
+        drop = max(0, self.hist + self.k * self.next_step - 1 - self.offset)
+        self.rows, self.offset = self.rows[drop:], self.offset + drop
+        return out
 
 
 def run(args) -> int:
@@ -113,28 +189,13 @@ def run(args) -> int:
 
     from dqnav import io, nav
 
+    from ._attitude import PLOT_POINTS, _Decimated
+
     c.check_outputs(args)
     init = parse_initial(args.initial)
     alg = c.parse_algorithm(args.algorithm)
-    log = io.read_log(
-        args.log,
-        args.format,
-        rule=args.rule,
-        checks=c.checks(args),
-        kind=args.kind,
-        columns=c.parse_columns(args.columns),
-        gyro_units=args.gyro_units,
-        accel_units=args.accel_units,
-    )
     k, hist = alg.k, alg.history
-    n_steps = (len(log) - hist) // k
-    if n_steps < 1:
-        raise c.CliError(
-            f"{args.log}: {len(log)} increment rows, the algorithm needs history + k = {hist + k}"
-        )
-    used = hist + k * n_steps
-    dt = _uniform_dt(log.slice(0, used))
-    t_start = float(log.time[hist - 1]) if hist else io.start_time(log)
+    reader = c.open_reader(args)
     dtype = jnp.float32 if args.float32 else jnp.float64
     earth = nav.Earth(gravity=args.gravity)
     x0 = nav.initial_state(
@@ -146,31 +207,63 @@ def run(args) -> int:
         earth=earth,
         dtype=dtype,
     )
-    tr = nav.navigate(
+    ref = _Reference(args.reference, earth) if args.reference else None
+    uniform, times, stats = _Uniform(), _Times(k, hist), {}
+    chunks = _increments(args, reader, dtype, uniform, times)
+    first = next(chunks, None)  # dt is known once the first chunk is read
+    if first is None:
+        raise c.CliError(
+            f"{args.log}: no increment rows, the algorithm needs history + k = {hist + k}"
+        )
+    dt = uniform.dt
+    pieces = nav.navigate_chunks(
         alg,
-        jnp.asarray(log.gyro[:used], dtype),
-        jnp.asarray(log.accel[:used], dtype),
+        _chained(first, chunks),
         dt,
         x0,
         earth=earth,
+        chunk_steps=args.chunk_steps,
+        stats=stats,
     )
-    ends = hist + k * np.arange(1, n_steps + 1) - 1
-    time = np.concatenate([[t_start], log.time[ends]])
-    f = lambda x: np.asarray(x, np.float64)
-    table = np.column_stack(
-        [time, f(tr.lat), f(tr.lon), f(tr.alt), f(tr.velocity_ned), f(tr.rph), f(tr.quaternion)]
+    points = _Decimated(PLOT_POINTS)
+    writer = io.TableWriter(args.out, COLUMNS, comments(args, alg, earth, dt)) if args.out else None
+    bar = c.progress_bar(
+        args,
+        reader.size,
+        "B" if reader.format in ("kf-gins", "csv", "pyins", "gnss-ins-sim") else "rows",
     )
-    if args.out:
-        with io.TableWriter(args.out, COLUMNS, comments(args, log, alg, earth)) as w:
-            w.write(table)
+    last, done = None, 0
+    try:
+        with bar, writer or contextlib.nullcontext() as w:
+            for piece in pieces:
+                table = _rows(piece, times.take(len(piece.time)))
+                if w is not None:
+                    w.write(table)
+                if args.plot:
+                    points.add(table)
+                if ref is not None:
+                    ref.add(table)
+                last = table[-1]
+                pos = reader.position
+                bar.update(pos - done)
+                done = pos
+    except ValueError as e:
+        if "history + k" in str(e):
+            raise c.CliError(f"{args.log}: {e}") from None
+        raise
     errors = None
-    if args.reference:
-        errors = reference_errors(args.reference, table, earth)
+    if ref is not None:
+        errors = ref.errors()
         print_errors(errors)
     if args.plot:
-        plot(table, errors, args.plot, args.log)
-    last = table[-1]
-    print(f"{n_steps} steps of {k * dt:.6g} s, t = {last[0]:.6g} s at the end")
+        plot(points.rows(last), errors, args.plot, args.log)
+    if stats.get("dropped_rows"):
+        c.note(
+            args,
+            f"{stats['dropped_rows']} increment rows after the last full step (k = {k}) "
+            "were not used",
+        )
+    print(f"{stats['steps']} steps of {k * dt:.6g} s, t = {last[0]:.6g} s at the end")
     print(
         f"final lat {last[1]:.9f} deg, lon {last[2]:.9f} deg, alt {last[3]:.4f} m; "
         f"v_NED [{last[4]:.4f}, {last[5]:.4f}, {last[6]:.4f}] m/s; roll {last[7]:.4f}, "
@@ -181,11 +274,48 @@ def run(args) -> int:
     return 0
 
 
-def comments(args, log, alg, earth):
+def _chained(first, rest):
+    yield first
+    yield from rest
+
+
+def _rows(piece, time):
+    """The output rows of a piece: its time column and the columns of one compiled program."""
+    return np.column_stack([time, np.asarray(_columns()(piece), np.float64)])
+
+
+_COLUMNS = []
+
+
+def _columns():
+    """lat, lon, alt, v_NED, roll, pitch, heading, q of a NavTrajectory piece, jitted (one
+    program per piece length instead of one per operation)."""
+    if not _COLUMNS:
+        import jax
+        import jax.numpy as jnp
+
+        def columns(tr):
+            return jnp.concatenate(
+                [
+                    tr.lat[..., None],
+                    tr.lon[..., None],
+                    tr.alt[..., None],
+                    tr.velocity_ned,
+                    tr.rph,
+                    tr.quaternion,
+                ],
+                axis=-1,
+            )
+
+        _COLUMNS.append(jax.jit(columns))
+    return _COLUMNS[0]
+
+
+def comments(args, alg, earth, dt):
     return [
         f"dqnav navigate of {args.log} (rates -> increments by the {args.rule} rule where the "
         f"log holds rates), algorithm {args.algorithm} (k = {alg.k}, history = {alg.history}), "
-        f"gravity {earth.gravity_model}, initial {args.initial}",
+        f"gravity {earth.gravity_model}, initial {args.initial}, dt = {dt!r} s",
         "time [s]: end of each computation step; first row: the initial state",
         "lat, lon [deg] and alt [m] above the WGS-84 ellipsoid; vn, ve, vd [m/s] Earth-relative "
         "velocity in NED",
@@ -194,39 +324,72 @@ def comments(args, log, alg, earth):
     ]
 
 
-def reference_errors(path, table, earth):
-    from dqnav import io
+class _Reference:
+    """Errors against a reference trajectory, gathered as the output rows come.
 
-    ref = io.read_table(path)
-    alias = {"VN": "vn", "VE": "ve", "VD": "vd"}
-    ref = {alias.get(k, k): v for k, v in ref.items()}
-    for need in ("time", "lat", "lon", "alt"):
-        if need not in ref:
-            raise c.CliError(f"{path}: the reference lacks the column {need!r}")
-    t = table[:, 0]
-    inside = (ref["time"] >= t[0]) & (ref["time"] <= t[-1])
-    if not inside.any():
-        raise c.CliError(f"{path}: no reference time within the navigation's [{t[0]}, {t[-1]}] s")
-    tr = ref["time"][inside]
-    interp = lambda j: np.interp(tr, t, table[:, j])
-    lat0 = np.radians(interp(1))
-    e2 = earth.e2
-    s = 1 - e2 * np.sin(lat0) ** 2
-    rm = earth.a * (1 - e2) / s**1.5
-    rn = earth.a / np.sqrt(s)
-    out = {"time": tr}
-    out["north"] = np.radians(interp(1) - ref["lat"][inside]) * (rm + interp(3))
-    dlon = (interp(2) - ref["lon"][inside] + 180) % 360 - 180
-    out["east"] = np.radians(dlon) * (rn + interp(3)) * np.cos(lat0)
-    out["down"] = -(interp(3) - ref["alt"][inside])
-    for j, name in ((4, "vn"), (5, "ve"), (6, "vd")):
-        if name in ref:
-            out[name] = interp(j) - ref[name][inside]
-    for j, name in ((7, "roll"), (8, "pitch"), (9, "heading")):
-        if name in ref:
-            unwrapped = np.interp(tr, t, np.unwrap(table[:, j], period=360))
-            out[name] = (unwrapped - ref[name][inside] + 180) % 360 - 180
-    return out
+    The computed rows are interpolated linearly to each reference time within the run
+    (heading and the other angles unwrapped between neighbouring rows, the differences wrapped
+    to [-180, 180) degrees); north and east errors are metres on the local radii of curvature.
+    """
+
+    ALIAS = {"VN": "vn", "VE": "ve", "VD": "vd"}
+
+    def __init__(self, path, earth):
+        from dqnav import io
+
+        ref = io.read_table(path)
+        self.path, self.earth = path, earth
+        self.ref = {self.ALIAS.get(k, k): v for k, v in ref.items()}
+        for need in ("time", "lat", "lon", "alt"):
+            if need not in self.ref:
+                raise c.CliError(f"{path}: the reference lacks the column {need!r}")
+        self.prev = None  # the last row so far
+        self.parts = []
+        self.span = None
+
+    def add(self, table):
+        rows = table if self.prev is None else np.concatenate([self.prev[None], table])
+        lo = rows[0, 0]
+        t_ref = self.ref["time"]
+        inside = (t_ref >= lo) & (t_ref <= rows[-1, 0])
+        if self.prev is not None:
+            inside &= t_ref > lo  # a time at the seam is counted once
+        self.span = (lo if self.span is None else self.span[0], rows[-1, 0])
+        self.prev = table[-1]
+        if inside.any():
+            self.parts.append(self._errors(rows, inside))
+
+    def errors(self):
+        if not self.parts:
+            raise c.CliError(
+                f"{self.path}: no reference time within the navigation's "
+                f"[{self.span[0]}, {self.span[1]}] s"
+            )
+        return {k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]}
+
+    def _errors(self, table, inside):
+        ref, earth = self.ref, self.earth
+        t = table[:, 0]
+        tr = ref["time"][inside]
+        interp = lambda j: np.interp(tr, t, table[:, j])  # noqa: E731
+        lat0 = np.radians(interp(1))
+        e2 = earth.e2
+        s = 1 - e2 * np.sin(lat0) ** 2
+        rm = earth.a * (1 - e2) / s**1.5
+        rn = earth.a / np.sqrt(s)
+        out = {"time": tr}
+        out["north"] = np.radians(interp(1) - ref["lat"][inside]) * (rm + interp(3))
+        dlon = (interp(2) - ref["lon"][inside] + 180) % 360 - 180
+        out["east"] = np.radians(dlon) * (rn + interp(3)) * np.cos(lat0)
+        out["down"] = -(interp(3) - ref["alt"][inside])
+        for j, name in ((4, "vn"), (5, "ve"), (6, "vd")):
+            if name in ref:
+                out[name] = interp(j) - ref[name][inside]
+        for j, name in ((7, "roll"), (8, "pitch"), (9, "heading")):
+            if name in ref:
+                unwrapped = np.interp(tr, t, np.unwrap(table[:, j], period=360))
+                out[name] = (unwrapped - ref[name][inside] + 180) % 360 - 180
+        return out
 
 
 def print_errors(errors):

@@ -15,6 +15,7 @@ from ._interop import to_scipy_rotation as to_scipy_rotation
 from ._log import G0 as G0
 from ._log import ImuLog as ImuLog
 from ._log import LogChecks as LogChecks
+from ._log import concatenate as concatenate
 from ._rates import RULES as RULES
 from ._rates import RateConverter as RateConverter
 from ._rates import increments_from_rates as increments_from_rates
@@ -44,6 +45,7 @@ __all__ = [
     "RateConverter",
     "TableWriter",
     "atomic_output",
+    "concatenate",
     "from_dataframe",
     "from_pyins_attitude",
     "from_scipy_rotation",

@@ -146,7 +146,10 @@ def _open_text(path, fmt, kind, columns, gyro_units, accel_units, chunk_rows, de
     return LogReader(table.path, fmt, kind, chunks, table.size, lambda: table.position)
 
 
-def _table_reader(path, fmt, names, nrows, get, kind, columns, gyro_units, accel_units, chunk_rows):
+def _table_reader(
+    path, fmt, names, nrows, blocks, kind, columns, gyro_units, accel_units, chunk_rows
+):
+    """A reader of a table of ``nrows`` rows; ``blocks()`` yields (start, stop, values)."""
     cols, dtcol, kind, hu = _layout(names, path, None, kind, columns, unit="row")
     fg, fa = _factors(kind, gyro_units, accel_units, hu)
     pos = [0]
@@ -154,9 +157,7 @@ def _table_reader(path, fmt, names, nrows, get, kind, columns, gyro_units, accel
     def chunks():
         if nrows == 0:
             raise LogError(path, None, "no rows: the table is empty")
-        for start in range(0, nrows, chunk_rows):
-            stop = min(start + chunk_rows, nrows)
-            values = get(start, stop)
+        for start, stop, values in blocks():
             pos[0] = stop
             lines = np.arange(start + 1, stop + 1, dtype=np.int64)
             yield _make(values, lines, cols, dtcol, kind, fg, fa, path, "row")
@@ -165,27 +166,110 @@ def _table_reader(path, fmt, names, nrows, get, kind, columns, gyro_units, accel
 
 
 def _open_npz(path, kind, columns, gyro_units, accel_units, chunk_rows):
+    """An NPZ archive read lazily: each member's .npy header at open, its rows chunk by chunk.
+
+    Every member is read as a stream through :mod:`zipfile` (stored or deflated alike: NumPy's
+    ``mmap_mode`` cannot map members of a zip), so memory holds one chunk of each array, not
+    the arrays. A Fortran-ordered (n, 3) member, whose rows are not contiguous, is read whole.
+    """
+    import zipfile
+
     try:
-        z = np.load(path, allow_pickle=False)
-        keys = list(z.keys())
+        zf = zipfile.ZipFile(path)
+        members = {n[:-4] if n.endswith(".npy") else n: n for n in zf.namelist()}
+        headers = {k: _npy_header(zf, name) for k, name in members.items()}
+        zf.close()
+    except LogError:
+        raise
     except Exception as e:  # noqa: BLE001 — any failure to open is "not an NPZ archive"
         raise LogError(path, None, f"not an NPZ archive ({type(e).__name__}: {e})") from None
-    arrays = {}
-    for k in keys:
-        a = z[k]
-        if a.ndim == 2 and a.shape[1] == 3 and k in ("gyro", "accel", "theta", "dv"):
-            for j, ax in enumerate(AXES):
-                arrays[f"{k}_{ax}"] = a[:, j]
-        elif a.ndim == 1:
-            arrays[k] = a
+    names = []
+    for k, (shape, _, dtype) in headers.items():
+        if dtype.hasobject or not np.issubdtype(dtype, np.number):
+            raise LogError(path, None, f"column {k!r} is not numeric (dtype {dtype})")
+        if len(shape) == 2 and shape[1] == 3 and k in ("gyro", "accel", "theta", "dv"):
+            names += [f"{k}_{ax}" for ax in AXES]
+        elif len(shape) == 1:
+            names.append(k)
         else:
             raise LogError(
                 path,
                 None,
-                f"array {k!r} has shape {a.shape}; expected (n,) or, for "
-                "gyro/accel/theta/dv, (n, 3)",
+                f"array {k!r} has shape {shape}; expected (n,) or, for gyro/accel/theta/dv, (n, 3)",
             )
-    return _columns_reader(path, "npz", arrays, kind, columns, gyro_units, accel_units, chunk_rows)
+    lengths = {shape[0] for shape, _, _ in headers.values()}
+    if len(lengths) > 1:
+        raise LogError(path, None, f"columns of different lengths {sorted(lengths)}")
+    nrows = lengths.pop() if lengths else 0
+
+    def get_blocks():
+        """(start, stop, values) for consecutive blocks of chunk_rows rows, all members in step."""
+        with zipfile.ZipFile(path) as zf:
+            streams = {k: _NpyRows(zf, members[k], path, *headers[k]) for k in headers}
+            for start in range(0, nrows, chunk_rows):
+                stop = min(start + chunk_rows, nrows)
+                try:
+                    cols = [streams[k].read(stop - start) for k in headers]
+                except LogError:
+                    raise
+                except Exception as e:  # noqa: BLE001 — a corrupt member (zlib, CRC)
+                    raise LogError(
+                        path, start + 1, f"unreadable data ({type(e).__name__}: {e})", unit="row"
+                    ) from None
+                yield start, stop, np.column_stack(cols)
+
+    return _table_reader(
+        path, "npz", names, nrows, get_blocks, kind, columns, gyro_units, accel_units, chunk_rows
+    )
+
+
+def _npy_header(zf, name):
+    """(shape, fortran_order, dtype) of a .npy member, from its header alone."""
+    with zf.open(name) as f:
+        return _read_npy_header(f)
+
+
+def _read_npy_header(f):
+    version = np.lib.format.read_magic(f)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(f)
+    if version == (2, 0):
+        return np.lib.format.read_array_header_2_0(f)
+    return np.lib.format._read_array_header(f, version)  # 3.0: UTF-8 field names
+
+
+class _NpyRows:
+    """Consecutive rows of one .npy member of an open zip, read as a stream."""
+
+    def __init__(self, zf, name, path, shape, fortran, dtype):
+        self.f = zf.open(name)
+        _read_npy_header(self.f)
+        self.name, self.path, self.dtype = name, path, np.dtype(dtype)
+        self.width = int(np.prod(shape[1:], dtype=np.int64))
+        self.whole = None
+        if fortran and self.width > 1:  # columns contiguous: read the member whole
+            data = self.f.read()
+            self.whole = self._decode(data, shape[0]).reshape(shape[::-1]).T
+            self.at = 0
+
+    def _decode(self, data, n):
+        want = n * self.width * self.dtype.itemsize
+        if len(data) != want:
+            raise LogError(
+                self.path,
+                None,
+                f"member {self.name!r} is truncated ({len(data)} bytes where {want} were due)",
+                unit="row",
+            )
+        return np.frombuffer(data, self.dtype)
+
+    def read(self, n):
+        if self.whole is not None:
+            out, self.at = self.whole[self.at : self.at + n], self.at + n
+        else:
+            data = self.f.read(n * self.width * self.dtype.itemsize)
+            out = self._decode(data, n).reshape(n, self.width)
+        return np.asarray(out, np.float64).reshape(n, self.width)
 
 
 def _columns_reader(path, fmt, arrays, kind, columns, gyro_units, accel_units, chunk_rows):
@@ -199,9 +283,14 @@ def _columns_reader(path, fmt, arrays, kind, columns, gyro_units, accel_units, c
             raise LogError(
                 path, None, f"column {n!r} is not numeric (dtype {np.asarray(arrays[n]).dtype})"
             )
-    get = lambda a, b: np.column_stack([np.asarray(arrays[n][a:b], np.float64) for n in names])
+
+    def blocks():
+        for a in range(0, nrows, chunk_rows):
+            b = min(a + chunk_rows, nrows)
+            yield a, b, np.column_stack([np.asarray(arrays[n][a:b], np.float64) for n in names])
+
     return _table_reader(
-        path, fmt, names, nrows, get, kind, columns, gyro_units, accel_units, chunk_rows
+        path, fmt, names, nrows, blocks, kind, columns, gyro_units, accel_units, chunk_rows
     )
 
 
@@ -238,37 +327,51 @@ def _open_parquet(path, kind, columns, gyro_units, accel_units, chunk_rows):
 
 
 def _open_gnss_ins_sim(path, gyro_units, accel_units, chunk_rows):
-    parts = {}
+    """time.csv, gyro-0.csv, accel-0.csv read block by block in step (bounded memory)."""
+    tables = {}
     for name in ("time", "gyro-0", "accel-0"):
         f = os.path.join(path, f"{name}.csv")
         if not os.path.isfile(f):
             raise LogError(path, None, f"a gnss-ins-sim log directory needs {name}.csv")
-        table = TextTable(f, header=True, block_lines=chunk_rows)
-        blocks = list(table.blocks())
-        values = np.concatenate([v for v, _ in blocks])
-        parts[name] = (table, values, np.concatenate([n for _, n in blocks]))
-    n = {k: len(v[1]) for k, v in parts.items()}
-    if len(set(n.values())) > 1:
-        raise LogError(path, None, f"row counts differ: {n}")
-    names = (
-        list(parts["time"][0].names)
-        + list(parts["gyro-0"][0].names)
-        + list(parts["accel-0"][0].names)
-    )
-    arrays = np.column_stack([parts[k][1] for k in ("time", "gyro-0", "accel-0")])
-    gyro_path = parts["gyro-0"][0].path
+        tables[name] = TextTable(f, header=True, block_lines=chunk_rows)
+    names = [n for t in tables.values() for n in t.names]
+    gyro_path = tables["gyro-0"].path
     cols, dtcol, kind, hu = _layout(names, gyro_path, 1, "rate", None)
     fg, fa = _factors(kind, gyro_units, accel_units, hu)
-    lines = parts["gyro-0"][2]
+    size = sum(t.size for t in tables.values())
     pos = [0]
 
     def chunks():
-        for start in range(0, len(arrays), chunk_rows):
-            s = slice(start, start + chunk_rows)
-            pos[0] = min(start + chunk_rows, len(arrays))
-            yield _make(arrays[s], lines[s], cols, dtcol, kind, fg, fa, gyro_path, "line")
+        its = {k: iter(t.blocks()) for k, t in tables.items()}
+        held = {k: [] for k in tables}  # blocks read but not yet yielded, per file
+        rows = dict.fromkeys(tables, 0)
+        done = dict.fromkeys(tables, False)
+        while True:
+            for k, it in its.items():  # read each file until it holds chunk_rows rows (or ends)
+                while not done[k] and sum(len(v) for v, _ in held[k]) < chunk_rows:
+                    try:
+                        held[k].append(next(it))
+                    except StopIteration:
+                        done[k] = True
+            have = {k: sum(len(v) for v, _ in held[k]) for k in tables}
+            n = min(min(have.values()), chunk_rows)
+            if n == 0:
+                if any(have.values()):
+                    ends = {k: rows[k] + have[k] for k in tables}
+                    raise LogError(path, None, f"row counts differ: {ends}")
+                return
+            parts = {}
+            for k in tables:
+                v = np.concatenate([b for b, _ in held[k]])
+                ln = np.concatenate([b for _, b in held[k]])
+                parts[k] = (v[:n], ln[:n])
+                held[k] = [(v[n:], ln[n:])] if len(v) > n else []
+                rows[k] += n
+            pos[0] = sum(t.position for t in tables.values())
+            values = np.column_stack([parts[k][0] for k in tables])
+            yield _make(values, parts["gyro-0"][1], cols, dtcol, kind, fg, fa, gyro_path, "line")
 
-    return LogReader(path, "gnss-ins-sim", kind, chunks, len(arrays), lambda: pos[0])
+    return LogReader(path, "gnss-ins-sim", kind, chunks, size, lambda: pos[0])
 
 
 def _detect(path) -> str:

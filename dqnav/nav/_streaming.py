@@ -180,25 +180,25 @@ class _Run:
         theta = DualQuaternion.from_attitude_velocity(q0, jnp.zeros_like(r0))
         self.real, self.dual = theta.real, theta.dual
         self.carry = _inertial_start(self.earth, r0, v0)
-        self.rows_p = jnp.zeros((*self.batch, 0, 3), self.dtype)  # rows not yet integrated
+        self.rows_p = np.zeros((*self.batch, 0, 3), self.dtype)  # rows not yet integrated
         self.rows_b = self.rows_p  # (the first `hist` of them past data)
-        self.W = jnp.zeros((*self.batch, 0, 3), self.dtype)  # samples wb0 … of W, Λ
-        self.Lam = jnp.zeros((*self.batch, 0, 4), self.dtype)
+        self.W = np.zeros((*self.batch, 0, 3), self.dtype)  # samples wb0 … of W, Λ
+        self.Lam = np.zeros((*self.batch, 0, 4), self.dtype)
         self.wb0 = 0
         self.s = 0  # next step for the low-rate stage
-        self.first_piece = True
 
     def push(self, dtheta, dv):
         shape = (*self.batch, dtheta.shape[-2], 3)
         try:
-            dtheta, dv = jnp.broadcast_to(dtheta, shape), jnp.broadcast_to(dv, shape)
+            bcast = jnp.broadcast_to if _traced(dtheta, dv) else np.broadcast_to
+            dtheta, dv = bcast(_host(dtheta), shape), bcast(_host(dv), shape)
         except ValueError:
             raise ValueError(
                 f"every chunk's batch shape must broadcast to the first's {self.batch}, got "
                 f"{tuple(dtheta.shape[:-2])}"
             ) from None
-        self.rows_p = jnp.concatenate([self.rows_p, dtheta], axis=-2)
-        self.rows_b = jnp.concatenate([self.rows_b, dv], axis=-2)
+        self.rows_p = _join(self.rows_p, dtheta)
+        self.rows_b = _join(self.rows_b, dv)
         full = self.hist + self.k * self.chunk_steps
         while self.rows_p.shape[-2] >= full:
             self._integrate(self.chunk_steps)
@@ -224,15 +224,16 @@ class _Run:
         k, hist = self.k, self.hist
         used = hist + k * n_steps
         pad = [(0, 0)] * len(self.batch) + [(0, k * (self.chunk_steps - n_steps)), (0, 0)]
-        p = jnp.pad(self.rows_p[..., :used, :], pad)
-        b = jnp.pad(self.rows_b[..., :used, :], pad)
+        p = _pad(self.rows_p[..., :used, :], pad)
+        b = _pad(self.rows_b[..., :used, :], pad)
         Lam, W, real, dual = self.integrate_call(p, b, self.sensor_errors, self.real, self.dual)
         self.stats["calls"] += 1
         self.stats["steps"] += n_steps
+        Lam, W, real, dual = (_host(x) for x in (Lam, W, real, dual))
         self.real, self.dual = real[..., n_steps, :], dual[..., n_steps, :]
         first = self.W.shape[-2] == 0  # the run's sample 0 joins the buffer
-        self.W = jnp.concatenate([self.W, W[..., 1 - first : n_steps + 1, :]], axis=-2)
-        self.Lam = jnp.concatenate([self.Lam, Lam[..., 1 - first : n_steps + 1, :]], axis=-2)
+        self.W = _join(self.W, W[..., 1 - first : n_steps + 1, :])
+        self.Lam = _join(self.Lam, Lam[..., 1 - first : n_steps + 1, :])
         self.rows_p = self.rows_p[..., k * n_steps :, :]
         self.rows_b = self.rows_b[..., k * n_steps :, :]
         self.stats["max_buffer_steps"] = max(self.stats["max_buffer_steps"], self.W.shape[-2])
@@ -269,6 +270,28 @@ class _Run:
             yield NavTrajectory(*out, self.earth)
             if last:
                 return
+
+
+# The buffers live on the host as NumPy arrays (their lengths vary from call to call: as JAX
+# arrays every new length would compile its slices anew); under grad/jvp (tracers) they stay
+# JAX values so that derivatives flow through.
+def _traced(*xs) -> bool:
+    return any(isinstance(x, jax.core.Tracer) for x in xs)
+
+
+def _host(x):
+    return x if _traced(x) else np.asarray(x)
+
+
+def _join(a, b):
+    """a and b joined along the rows axis (-2)."""
+    if _traced(a, b):
+        return jnp.concatenate([a, b], axis=-2)
+    return np.concatenate([np.asarray(a), np.asarray(b)], axis=-2)
+
+
+def _pad(x, pad):
+    return jnp.pad(x, pad) if _traced(x) else np.pad(np.asarray(x), pad)
 
 
 def _pair(item):
