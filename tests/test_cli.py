@@ -461,3 +461,31 @@ def test_navigate_streamed_in_small_chunks_equals_the_one_shot_library_call(
     excess = np.abs(got[:, 1:] - want) / np.array(atol)
     assert excess.max() <= 1, np.unravel_index(np.argmax(excess), excess.shape)
     assert np.ptp(got[:, 9]) > 300  # the log's one turn: the test sees a real motion
+
+
+def test_evaluate_interpolates_the_output_to_a_reference_at_another_rate(tmp_path, capsys):
+    """A 100 Hz rate log of a constant 0.5 rad/s turn about z under a constant specific force
+    along z, against its exact attitude q = (cos ωt/2, 0, 0, sin ωt/2) and W_I = f t sampled at
+    30 Hz (mostly between the 50 Hz computation steps): slerp and linear W_I are exact for
+    this motion, so the errors are rounding; matching step times only would compare 19 of
+    the 59 reference rows."""
+    w, f = 0.5, -9.8
+    t = 0.01 * np.arange(201)
+    log = tmp_path / "turn.csv"
+    rows = [f"{float(x)!r},0,0,{w},0,0,{f}" for x in t]
+    log.write_text("time,gyro_x,gyro_y,gyro_z,accel_x,accel_y,accel_z\n" + "\n".join(rows) + "\n")
+    tr = [float(x) for x in np.arange(1, 60) / 30.0]
+    ref = tmp_path / "ref.csv"
+    ref.write_text(
+        "time,qw,qx,qy,qz,wx,wy,wz\n"
+        + "".join(
+            f"{x!r},{float(np.cos(w * x / 2))!r},0,0,{float(np.sin(w * x / 2))!r},0,0,{f * x!r}\n"
+            for x in tr
+        )
+    )
+    argv = ["evaluate", str(log), "--reference", str(ref), "--algorithm", "lebedev2"]
+    assert main([*argv, "--no-cache"]) == 0
+    row = next(s for s in capsys.readouterr().out.splitlines() if s.startswith("| lebedev2"))
+    cells = [x.strip() for x in row.split("|")[1:-1]]
+    assert int(cells[1]) == len(tr)  # every reference time within the 2 s run
+    assert float(cells[2]) < 1e-13 and float(cells[4]) < 1e-12  # rad; m/s of ~20 m/s

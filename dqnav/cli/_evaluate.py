@@ -17,7 +17,10 @@ def add_parser(sub):
         "each --algorithm for each --steps and print the final-state errors against the "
         "exact solution and the measured order (log-ratio of errors between step counts). "
         "With LOG: integrate it with each algorithm and compare with --reference, a CSV with "
-        "columns time,qw,qx,qy,qz[,wx,wy,wz] (e.g. a `dqnav attitude` output), at its times.",
+        "columns time,qw,qx,qy,qz[,wx,wy,wz] (e.g. a `dqnav attitude` output), at the "
+        "reference's times within the run: the computed attitude interpolated between the two "
+        "neighbouring computation steps by slerp, W_I linearly (O(H^2) between steps; exact "
+        "at the steps' own times).",
     )
     p.add_argument("log", metavar="LOG", nargs="?", help="IMU log (optional)")
     p.add_argument(
@@ -33,7 +36,12 @@ def add_parser(sub):
         default=[50, 100, 200, 400],
         help="step counts N on the built-in motion",
     )
-    p.add_argument("--reference", metavar="REF", help="reference attitude table for a log")
+    p.add_argument(
+        "--reference",
+        metavar="REF",
+        help="reference attitude table for a log: time,qw,qx,qy,qz[,wx,wy,wz], any rate; "
+        "compared at its times, the output interpolated to them (slerp, linear W_I)",
+    )
     _demo.add_motion_options(p)
     c.add_log_options(p, positional=False)
     c.add_common(p)
@@ -112,22 +120,17 @@ def _on_log(args, algorithms, dtype):
             chunk_steps=args.chunk_steps,
             dtype=dtype,
         )
-        scale = max(1.0, float(np.max(np.abs(t_ref))))
-        idx = np.searchsorted(rows.time, t_ref)
-        ok = idx < len(rows.time)
-        ok[ok] &= np.abs(rows.time[idx[ok]] - t_ref[ok]) <= 1e-9 * scale
+        ok = (t_ref >= rows.time[0]) & (t_ref <= rows.time[-1])
         if not ok.any():
             raise c.CliError(
-                f"{args.reference}: no reference time matches an output time of "
-                f"{name} (output steps end at the log's row times)"
+                f"{args.reference}: no reference time within the output's "
+                f"[{rows.time[0]}, {rows.time[-1]}] s of {name}"
             )
-        q = rows.attitude[idx[ok]]
+        q, w = interpolate_rows(rows, t_ref[ok])
         qr = q_ref[ok] / np.linalg.norm(q_ref[ok], axis=1, keepdims=True)
         d = np.asarray(dqnav.qmul(dqnav.qconj(jnp.asarray(qr)), jnp.asarray(q)))
         err = 2 * np.arctan2(np.linalg.norm(d[:, 1:], axis=1), np.abs(d[:, 0]))
-        dw = (
-            np.nan if w_ref is None else float(np.max(np.abs(rows.velocity_I[idx[ok]] - w_ref[ok])))
-        )
+        dw = np.nan if w_ref is None else float(np.max(np.abs(w - w_ref[ok])))
         print(f"| {name} | {int(ok.sum())} | {err.max():.3e} | {err[-1]:.3e} | {dw:.3e} |")
         summary.append([len(summary), int(ok.sum()), err.max(), err[-1], dw])
         curves[name] = (t_ref[ok], err)
@@ -150,6 +153,35 @@ def _on_log(args, algorithms, dtype):
         fig.tight_layout()
         c.save_plot(fig, args.plot)
     return 0
+
+
+def interpolate_rows(rows, t):
+    """Attitude and W_I of the output rows at the times t (within the rows' span).
+
+    Between the two neighbouring computation steps: the attitude by spherical linear
+    interpolation (slerp, exact for a constant rate about a fixed axis), W_I linearly
+    (exact for a constant specific force in the start frame); at a step's own time, its row.
+    The interpolation error is O(H²) between steps: compare at the step times for
+    rounding-level checks.
+    """
+    n = len(rows.time)
+    if n == 1:
+        return np.repeat(rows.attitude, len(t), 0), np.repeat(rows.velocity_I, len(t), 0)
+    i = np.clip(np.searchsorted(rows.time, t, side="right") - 1, 0, n - 2)
+    t0, t1 = rows.time[i], rows.time[i + 1]
+    u = ((t - t0) / (t1 - t0))[:, None]
+    q0, q1 = rows.attitude[i], rows.attitude[i + 1]
+    dot = np.sum(q0 * q1, axis=1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)  # the shorter arc
+    omega = np.arccos(np.clip(np.abs(dot), -1.0, 1.0))
+    small = omega < 1e-6
+    s = np.where(small, 1.0, np.sin(omega))
+    a = np.where(small, 1 - u, np.sin((1 - u) * omega) / s)
+    b = np.where(small, u, np.sin(u * omega) / s)
+    q = a * q0 + b * q1
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w = rows.velocity_I[i] + u * (rows.velocity_I[i + 1] - rows.velocity_I[i])
+    return q, w
 
 
 def _plot_orders(rows, path):
