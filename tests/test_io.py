@@ -125,21 +125,21 @@ def test_npz_and_parquet(tmp_path):
 @pytest.mark.parametrize("save", [np.savez, np.savez_compressed])
 def test_npz_members_are_read_chunk_by_chunk_in_bounded_memory(tmp_path, save):
     """Stored or deflated, an NPZ's arrays are streamed: the peak of Python-traced memory
-    (NumPy's allocations included) while reading 1000-row chunks of a 16 MB archive stays
+    (NumPy's allocations included) while reading 2000-row chunks of an 11 MB archive stays
     below 1/8 of it, and the chunks join to the arrays exactly."""
     import tracemalloc
 
-    n = 250_000
+    n = 200_000
     t = 0.01 * np.arange(1, n + 1)
     p = np.sin(np.arange(3 * n, dtype=np.float64)).reshape(n, 3)
     f = tmp_path / "big.npz"
     save(f, time=t, theta=p, dv=2 * p)
     whole = t.nbytes + 2 * p.nbytes
-    reader = io.open_log(f, chunk_rows=1000)
+    reader = io.open_log(f, chunk_rows=2000)
     tracemalloc.start()
     sums, rows, first = np.zeros(3), 0, None
     for chunk in reader.chunks():
-        assert len(chunk) <= 1000
+        assert len(chunk) <= 2000
         first = first if first is not None else chunk.gyro[:3].copy()
         sums += chunk.accel.sum(axis=0)
         rows += len(chunk)
