@@ -5,10 +5,13 @@ negated. For a two-sample algorithm without history, F(−p₂, −p₁) = −F(
 for the dual part, so each mirrored step's factor is the inverse of its partner's
 ((2.2), (2.3), (2.8); docs/theory.md) and the exact final state θ_N is the identity: any
 departure from it is rounding. The script integrates it in float64 and float32 on three
-paths (the default, ``method="chunked"``, ``renormalize=False``) and reports the final
-attitude error (rad), |δW_I|, the drift from the unit biquaternions (|Λ·Λ − 1|, |Λ·M|), and
-√N·ε for scale. Every state is computed (``states="all"``, the default) and θ_N is read from
-them: N = 10⁷ in float64 needs about 3 GB.
+paths of ``dqnav.integrate`` (the default, ``method="chunked"``, ``renormalize=False``; all
+three on the blocked kernel, whose chain carries θ with its rounding residual) and, for
+comparison, on the plain renormalised chain that rounds θ at every step (the two-stage path,
+``dqnav.kernels.integrate_variant(path="two_stage")``), and reports the final attitude error
+(rad), |δW_I|, the drift from the unit biquaternions (|Λ·Λ − 1|, |Λ·M|), and √N·ε for
+scale. Every state is computed (``states="all"``, the default) and θ_N is read from them:
+N = 10⁷ in float64 needs about 4 GB.
 
     python experiments/long_run.py                       # N up to 10⁷, float64 and float32
     python experiments/long_run.py --max-steps 100000    # quick
@@ -30,11 +33,13 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import dqnav  # noqa: E402
+from dqnav.kernels import integrate_variant  # noqa: E402
 
 PATHS = {
     "default": {},
     "method='chunked'": {"method": "chunked"},
     "renormalize=False": {"renormalize": False},
+    "plain chain (two-stage)": {"path": "two_stage"},
 }
 OUT = pathlib.Path(__file__).resolve().parent / "results" / "long_run.md"
 
@@ -61,7 +66,12 @@ def errors(theta) -> dict:
 
 def run(alg, p, b, options):
     """θ_N of ``integrate(alg, p, b, **options)`` and the run's seconds (compiled before)."""
-    f = lambda p, b: dqnav.integrate(alg, p, b, **options).final
+    if "path" in options:  # an implementation variant (states of batch shape (N + 1,))
+        f = lambda p, b: jax.tree_util.tree_map(
+            lambda x: x[-1], integrate_variant(alg, p, b, **options)
+        )
+    else:
+        f = lambda p, b: dqnav.integrate(alg, p, b, **options).final
     compiled = jax.jit(f).lower(p, b).compile()
     t0 = time.perf_counter()
     theta = jax.block_until_ready(compiled(p, b))
@@ -103,6 +113,8 @@ def report(rows, args) -> str:
         f"increments ~ N(0, {args.scale}²) rad and m/s, then reversed and negated; one "
         "trajectory, every state computed, θ_N read. Errors of θ_N against the identity; "
         "× best: the error over the best path's at the same N and dtype; √N·ε for scale; "
+        "the plain chain (two-stage path) rounds θ at every step, the others carry its "
+        "rounding residual (compensated); "
         "seconds: the compiled run alone (the machine's load enters it).",
         "",
         "| dtype | N | path | attitude error (rad) | × best | abs(δW_I) | × best "

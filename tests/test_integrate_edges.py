@@ -216,23 +216,46 @@ def _end_errors(p, b, **kw):
     return float(att), float(jnp.linalg.norm(th.velocity_I))
 
 
+def test_compensated_chain_float32_at_the_rounding_floor():
+    """2 000 steps in float32, three mirrored runs: θ_N within 2 ε of the identity in attitude
+    and 8 ε |W_I|max in W_I (the blocked kernel's chain carries its rounding residual; the
+    plain chain, rounding every component at every step, ends 12-22 ε away in attitude)."""
+    runs = [_mirrored(4000, jnp.float32, seed) for seed in range(3)]
+    p, b = (jnp.stack([r[i] for r in runs]) for i in range(2))
+    traj = dqnav.integrate(ALG, p, b)
+    eps = float(jnp.finfo(jnp.float32).eps)
+    end = traj.theta[..., -1]
+    att = jnp.linalg.norm(
+        dqnav.log_rotation(end.real / jnp.linalg.norm(end.real, axis=-1)[..., None]), axis=-1
+    )
+    w = jnp.linalg.norm(end.velocity_I, axis=-1)
+    w_max = jnp.max(jnp.linalg.norm(traj.velocity_I, axis=-1), axis=-1)
+    assert np.all(np.asarray(att) <= 2 * eps), att
+    assert np.all(np.asarray(w) <= 8 * eps * np.asarray(w_max)), (w, w_max)
+
+
 @pytest.mark.slow
 def test_long_run_float64_default_path_at_the_rounding_floor():
-    """10⁵ steps: the renormalised default within 3× of the other paths (it was 6-7× worse in
-    attitude and W_I: the scale 1/|Λ| applied as a rounded factor next to 1)."""
+    """10⁵ rows (5·10⁴ steps): the renormalised default within 3× of the best other path in
+    attitude and in W_I (it was 6-15× worse: the scale 1/|Λ| applied as a rounded factor,
+    then the plain chain's rounding of every component at every step), and its attitude below
+    √N ε / 10 (the plain chain ends near √N ε / 2)."""
     p, b = _mirrored(100_000, jnp.float64)
     default = _end_errors(p, b)
     others = [_end_errors(p, b, renormalize=False), _end_errors(p, b, method="chunked")]
     for i, what in enumerate(("attitude", "W_I")):
-        floor = max(o[i] for o in others)
-        assert default[i] <= 3 * floor, (what, default, others)
+        best = min(o[i] for o in others)
+        assert default[i] <= 3 * best, (what, default, others)
+    eps = float(jnp.finfo(jnp.float64).eps)
+    assert default[0] <= 0.1 * np.sqrt(p.shape[0] // 2) * eps, default
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("steps", [10_000, 100_000])
 def test_long_run_float32_error_grows_like_sqrt_n(steps):
-    """float32: attitude error within √N · ε / 2 (it was ≥ 1.7 √N ε at 10⁴ steps)."""
+    """float32: attitude error within √N · ε / 10 (it was ≥ 1.7 √N ε at 10⁴ steps; the plain
+    chain ends near √N ε / 4)."""
     p, b = _mirrored(steps, jnp.float32)
     att, _ = _end_errors(p, b)
     eps = float(jnp.finfo(jnp.float32).eps)
-    assert att <= 0.5 * np.sqrt(steps) * eps, att
+    assert att <= 0.1 * np.sqrt(steps) * eps, att

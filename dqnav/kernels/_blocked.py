@@ -2,9 +2,12 @@
 variant, and the default differentiable entry point built from the two.
 
 Both compute the whole step — Φ (2.2)/(2.6), ϑ = exp_dual(Φ), θ_i = θ_{i−1} ∘ ϑ_i (2.8)–(2.9) —
-``block`` steps at a time, the same arithmetic in the same order as the two-stage path
-(:func:`dqnav.kernels.step_factors8`, :func:`dqnav.kernels.chain_scan`); see
-``docs/architecture.md``.
+``block`` steps at a time, the factors by the same arithmetic as the two-stage path
+(:func:`dqnav.kernels.step_factors8`). The fast pass runs the chain compensated (θ carried
+with its rounding residual, :func:`dqnav.kernels._components.compensated_step`: long runs
+stay at the rounding floor of the factors); the autodiff-ready one, which only supplies
+derivatives, runs the plain chain of :func:`dqnav.kernels.chain_scan`, the same function to
+rounding. See ``docs/architecture.md``.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from ._components import IDENTITY
+from ._components import IDENTITY, with_residuals
 from ._tiles import TILE, Blocks
 
 __all__ = ["blocked_forward", "blocked_plain", "blocked_bilinear_checkpointed"]
@@ -92,21 +95,21 @@ def blocked_forward(C, p, b, theta0, k, h, renormalize, block, final, tile=TILE,
 
         def scan_body(carry, i):
             new = run(*carry, g.rem + i * T, T)
-            return new, (jnp.stack(carry[0]) if starts else None)
+            return new, (jnp.stack(carry[0][:8]) if starts else None)
 
-        theta = g.tile_of(theta_all, t0, IDENTITY)
+        theta = with_residuals(g.tile_of(theta_all, t0, IDENTITY))  # θ carried compensated
         # The short block (N mod block steps) runs first, on the freshly made output, so that
         # no dynamic update of the loop's output follows the loop.
         st = []
         if g.rem:
-            st.append(jnp.stack(theta)[None])
+            st.append(jnp.stack(theta[:8])[None])
             theta, outs, _ = run(theta, outs, g.buffers(p2, g.rem), 0, g.rem)
         if g.nb:
             carry = (theta, outs, g.buffers(p2, T))
             (theta, outs, _), s = jax.lax.scan(scan_body, carry, jnp.arange(g.nb))
             st.append(s)
         if final:
-            ends = jax.lax.dynamic_update_slice(ends, jnp.stack(theta)[:, :size], (0, t0))
+            ends = jax.lax.dynamic_update_slice(ends, jnp.stack(theta[:8])[:, :size], (0, t0))
         if starts:
             kept = jax.lax.dynamic_update_slice(kept, jnp.concatenate(st)[..., :size], (0, 0, t0))
         return outs, ends, kept
@@ -120,8 +123,10 @@ def blocked_forward(C, p, b, theta0, k, h, renormalize, block, final, tile=TILE,
 
 
 def blocked_plain(C, p, b, theta0, k, h, renormalize, block, final):
-    """The blocked kernel written for JAX's autodiff: same arithmetic, whole batch at once.
+    """The blocked kernel written for JAX's autodiff: the same function, whole batch at once.
 
+    The plain chain (θ rounded at every step, not compensated: its values agree with
+    :func:`blocked_forward` to rounding, its derivatives are those of the same function).
     One ``lax.scan`` over blocks of ``block`` steps (after the N mod ``block`` steps of the
     short block), each block a ``jax.checkpoint``: its increment rows arrive as the scan's
     inputs and its states leave as the scan's outputs (nothing large is carried), and the
@@ -132,7 +137,8 @@ def blocked_plain(C, p, b, theta0, k, h, renormalize, block, final):
 
     Arguments and result as :func:`blocked_forward`.
     """
-    g = Blocks(k, h, p, block, renormalize, max(1, _batch(p)), pad_lanes=False, branch_free=True)
+    plain = dict(pad_lanes=False, branch_free=True, compensated=False)
+    g = Blocks(k, h, p, block, renormalize, max(1, _batch(p)), **plain)
     dtype = p.dtype
     N, Bt, T, rem, nb = g.N, g.Bt, g.T, g.rem, g.nb
     if Bt == 0:
@@ -197,7 +203,8 @@ def blocked_bilinear_checkpointed(
 
     The value is that of the fast kernel (:func:`blocked_forward`, bit for bit). Its
     derivative (a ``custom_jvp``) is the forward-mode derivative of :func:`blocked_plain`, the
-    same function computed with a ``jax.checkpoint`` every ``checkpoint_every`` steps
+    same function (its plain chain agrees with the compensated one to rounding) computed with
+    a ``jax.checkpoint`` every ``checkpoint_every`` steps
     (default: ``block``): ``jax.jvp``, ``jax.jacfwd``, ``jax.linearize`` use it directly, and
     reverse mode (``jax.grad``, ``jax.vjp``, ``jax.jacrev``) is JAX's transpose of it, whose
     memory is bounded by the states kept every ``checkpoint_every`` steps. Higher derivatives

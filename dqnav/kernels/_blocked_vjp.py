@@ -38,9 +38,9 @@ def blocked_bilinear(C, p, b, theta0, k, h, renormalize, block, final, tile=TILE
     step-major order is ever formed, nothing large is transposed or copied, and the working set
     of an iteration is a few hundred kB.
 
-    Same arithmetic, in the same order, as the two-stage path (:func:`step_factors8`,
-    :func:`chain_scan`); XLA may fuse it differently, so the two agree to
-    rounding (bit for bit in most cases).
+    The factors by the same arithmetic as the two-stage path (:func:`step_factors8`); the chain
+    compensated (θ carried with its rounding residual), so the two agree to the plain chain's
+    rounding, and long runs stay at the rounding floor of the factors.
 
     Reverse mode is a hand-built adjoint, blocked and tiled the same way (a ``custom_vjp``; see
     :func:`_blocked_bwd`). With all states returned, the backward pass reads the states
@@ -101,8 +101,10 @@ def _blocked_bwd(k, h, renormalize, block, final, tile, res, ct):
     chain: each state's cotangent is pulled back through N at θ_i, vectorised over a block,
     and the sequential reverse recurrence is linear, one product per step:
     μ_{i−1} = ĝ_{i−1} + Rᵀ(ϑ_i) μ_i; the factors' cotangents Lᵀ(θ_{i−1}) μ_i are vectorised
-    again. Π_i is unit to rounding, so μ is evaluated at the stored (normalised) states;
-    gradients equal those of the step-by-step discrete adjoint to rounding. Without
+    again. Π_i is unit to rounding, so μ is evaluated at the stored (normalised) states
+    (with ``final``, recomputed from each block's start by the plain chain, which agrees with
+    the forward pass's compensated chain to rounding); gradients equal those of the
+    step-by-step discrete adjoint to rounding. Without
     renormalisation it is the exact discrete adjoint.
     """
     C, p, b, (saved, theta_n, theta0) = res

@@ -9,7 +9,9 @@ loops vectorised over the batch. The mathematics is that of ``docs/theory.md``:
   (b_a × p_b + p_a × b_b): the exact forward-mode derivative of φ along b;
 - ϑ = exp_dual(Φ) = λ + s m with λ₀ = cos(φ/2), λ_j = α φ_j, m₀ = −½ α d, m_j = α φ°_j − β d φ_j
   (d = φ·φ°), using the same series in |φ|² as :func:`dqnav.exp_rotation` below 1 rad²;
-- the update θ ∘ ϑ (2.8)–(2.9), then the projection onto |Λ| = 1, Λ·M = 0.
+- the update θ ∘ ϑ (2.8)–(2.9), then the projection onto |Λ| = 1, Λ·M = 0; in the blocked
+  kernels as a compensated update (:func:`compensated_step`): θ carried as a rounded value and
+  its rounding residual.
 """
 
 from __future__ import annotations
@@ -136,6 +138,68 @@ def step(theta, f, renormalize: bool):
     """One update θ ∘ ϑ (2.8)–(2.9), renormalised if asked: the body of every chain here."""
     new = dqmul(theta, f)
     return normalize(new) if renormalize else new
+
+
+def with_residuals(theta):
+    """θ (8-tuple) as the compensated chain's state: θ and its residuals, all zero (16-tuple)."""
+    theta = tuple(theta)
+    return (*theta, *(jnp.zeros_like(t) for t in theta))
+
+
+def _fast_two_sum(a, d):
+    """(s, e) with s = fl(a + d) and a + d = s + e up to ε|d| (exact when |a| ≥ |d|)."""
+    s = a + d
+    return s, d - (s - a)
+
+
+def compensated_step(state, f, renormalize: bool):
+    """One update θ ∘ ϑ (2.8)–(2.9), renormalised if asked, with θ carried compensated.
+
+    ``state``: 16-tuple (θ, residual): the rounded θ = Λ + sM (8 components) and what rounding
+    left out of it (θ + residual is the state; the residual is ε-small); ``f`` = ϑ = λ + s m.
+    Returns the next state in the same form; its first eight components are the state as
+    rounded.
+
+    A step changes θ by little: with λ = 1 + δ (δ₀ = λ₀ − 1 is exact in floating point),
+    θ ∘ ϑ = θ + (Λ∘δ + s(M∘δ + Λ∘m)). The renormalisation (as :func:`normalize`: scale by
+    1/|Λ| = 1 + c, then remove the component of M along Λ) is a small correction too. Both are
+    summed, with the residual, into one small increment per part, which Fast2Sum adds to θ,
+    its rounding error becoming the new residual. A plain product rounds every component of
+    θ at every step (the renormalisation twice more): errors of order ε |θ| per step that add
+    up over a run, and |M| grows with the apparent velocity. Here only the increments are
+    rounded, errors of order ε |increment|, so a long run stays near the rounding floor of
+    its factors (docs/performance.md, ``experiments/long_run.py``). Left out: residual ∘ δ
+    and residual ∘ m, of order ε |δ| |θ|; the renormalisation is exact for any θ (also one
+    off the unit biquaternions).
+
+    Λ·M before the projection is formed from the previous state's rounded parts and the
+    increments' terms, Λ·M + Λ·dM + dΛ·(M + dM), not from the rounded sums (measured: that
+    left the errors of W_I a few times larger). Same values as :func:`step` to rounding; in
+    exact arithmetic equal.
+    """
+    L, M, Ll, Ml = state[:4], state[4:8], state[8:12], state[12:]
+    lam, m = f[:4], f[4:]
+    delta = (lam[0] - 1.0, *lam[1:])
+    dL = tuple(u + v for u, v in zip(_qmul(L, delta), Ll, strict=True))
+    dM = tuple(u + v + w for u, v, w in zip(_qmul(M, delta), _qmul(L, m), Ml, strict=True))
+    if renormalize:
+        A = tuple(u + v for u, v in zip(L, dL, strict=True))
+        s = A[0] * A[0] + A[1] * A[1] + A[2] * A[2] + A[3] * A[3]
+        q = jnp.sqrt(s)
+        c = (1.0 - s) / (q * (1.0 + q))  # 1/|Λ| − 1, see normalize
+        dL = tuple(u + a * c for u, a in zip(dL, A, strict=True))
+        B = tuple(u + v for u, v in zip(M, dM, strict=True))
+        t = _dot4(L, M) + _dot4(L, dM) + _dot4(dL, B)  # (Λ + dΛ)·(M + dM), Λ + dΛ = A (1 + c)
+        # M + dM scaled by 1 + c, then its component along the unit A (1 + c) removed
+        k = t * (1.0 + c) * (1.0 + c)
+        dM = tuple(u + bb * c - k * a for u, bb, a in zip(dM, B, A, strict=True))
+    L, Ll = zip(*(_fast_two_sum(a, d) for a, d in zip(L, dL, strict=True)), strict=True)
+    M, Ml = zip(*(_fast_two_sum(a, d) for a, d in zip(M, dM, strict=True)), strict=True)
+    return (*L, *M, *Ll, *Ml)
+
+
+def _dot4(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
 
 
 def materialize(xs):

@@ -14,7 +14,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from ._components import bilinear_phi, exp_dual, materialize, step
+from ._components import bilinear_phi, compensated_step, exp_dual, materialize, step
 
 # Trajectories per batch tile: a block's working set (slabs, factors, states) of a tile this
 # size is a few hundred kB and stays in a core's L2 cache; much larger tiles spill to L3
@@ -69,12 +69,25 @@ class Blocks:
         branch_free: ϑ without the ``lax.cond`` of :func:`exp_dual` (same values); for the
             autodiff-ready kernel, whose reverse mode under ``vmap`` cannot transpose a cond
             turned into a select.
+        compensated: the chain carries θ with its rounding residual (16 components, see
+            :meth:`chain`); False: the plain chain on θ alone (8 components), for the
+            autodiff-ready kernel, whose tangent needs no compensation.
     """
 
     def __init__(
-        self, k, h, p, block: int, renormalize: bool, tile: int, pad_lanes=True, branch_free=False
+        self,
+        k,
+        h,
+        p,
+        block: int,
+        renormalize: bool,
+        tile: int,
+        pad_lanes=True,
+        branch_free=False,
+        compensated=True,
     ):
         self.branch_free = branch_free
+        self.compensated = compensated
         self.k, self.h = k, h
         self.S = p.shape[:-2]
         self.n = p.shape[-2]
@@ -187,19 +200,24 @@ class Blocks:
         return exp_dual(phi, phi0, branch_free=self.branch_free), bufs
 
     def step(self, theta, f):
+        """One plain (uncompensated) update, as the hand reverse pass recomputes states."""
         return step(theta, f, self.renormalize)
 
-    def chain(self, theta, factors, write: bool):
-        """θ over the block; with ``write`` also the states, real and dual parts stacked
-        (steps, lanes, 4) each.
+    def chain(self, state, factors, write: bool):
+        """The state over the block; with ``write`` also the states θ, real and dual parts
+        stacked (steps, lanes, 4) each. ``state``: θ and its residual (16-tuple, see
+        :func:`dqnav.kernels._components.compensated_step`) if ``compensated``, else θ.
 
         Components last: the block's write into the (…, N + 1, 4) output then moves whole
         quaternions (32 bytes in float64) rather than single components gathered 4 · lanes
         apart.
         """
 
-        def body(th, f):
-            new = self.step(th, f)
-            return new, ((jnp.stack(new[:4], -1), jnp.stack(new[4:], -1)) if write else None)
+        def body(st, f):
+            if self.compensated:
+                new = compensated_step(st, f, self.renormalize)
+            else:
+                new = step(st, f, self.renormalize)
+            return new, ((jnp.stack(new[:4], -1), jnp.stack(new[4:8], -1)) if write else None)
 
-        return jax.lax.scan(body, theta, factors)
+        return jax.lax.scan(body, state, factors)
