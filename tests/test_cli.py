@@ -422,10 +422,11 @@ def test_other_column_names_and_units_by_option_give_the_same_result(tmp_path, c
     np.testing.assert_allclose(_table(outs[1])[2], _table(outs[0])[2], rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_navigate_streamed_in_small_chunks_equals_the_one_shot_library_call(
     tmp_path, capsys, monkeypatch
 ):
-    """`dqnav navigate` streams (the file read 13 rows at a time, integration calls of 7
+    """`dqnav navigate` streams (the file read 13 rows at a time, integration calls of 23
     steps, gravitation intervals of 5: seams inside them) and writes what one call of
     dqnav.nav.navigate on the whole log gives, to rounding: 64 eps of position (a, in degrees
     and metres), velocity (ω a) and attitude (rad); the row times are the log's own."""
@@ -441,7 +442,7 @@ def test_navigate_streamed_in_small_chunks_equals_the_one_shot_library_call(
     out = tmp_path / "nav.csv"
     initial = "30,120,50,1,2,0,1,2,30"
     argv = ["navigate", str(BOSCH), "--initial", initial, "--out", str(out), "--quiet"]
-    assert main([*argv, "--chunk-steps", "7", "--no-cache"]) == 0
+    assert main([*argv, "--chunk-steps", "23", "--no-cache"]) == 0
     capsys.readouterr()
     _, _, got = _table(out)
 

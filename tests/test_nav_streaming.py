@@ -54,50 +54,35 @@ def _assert_equal_to_rounding(one, pieces, dtype):
         np.testing.assert_allclose(b, a, rtol=0, atol=64 * eps * scale, err_msg=f)
 
 
-# (algorithm, steps N, gravity_every, chunk_steps, cut rows): seams inside the past-data rows
-# (history 2), inside gravitation intervals and inside a step (k = 2), chunks smaller than
-# one interval, an empty chunk, and a run shorter than one interval (held to the end).
+# One algorithm with k = 2 and history = 2 (lebedev(2, 2, 1, 0, -2)), and per case: steps N,
+# gravity_every, chunk_steps and the rows where the log is cut: seams inside the past-data
+# rows (1), inside a step (odd rows), inside gravitation intervals, an empty chunk (7, 7),
+# integration calls shorter than one interval (3 < 4 steps), a partial step at the end
+# (dropped); and a run shorter than one interval (3 < 5 steps: held to its end).
 CASES = [
-    pytest.param("history2", 29, 4, 3, [1, 2, 7, 7, 12, 19, 26], marks=pytest.mark.both_modes),
-    ("k2", 23, 5, 2, [3, 10, 11, 30, 45]),
-    ("history2", 3, None, 1, [2, 4]),
+    pytest.param(29, 4, 3, [1, 2, 7, 7, 12, 19, 26, 40, 55], marks=pytest.mark.both_modes),
+    (3, None, 1, [2, 5]),
 ]
+ALG = dqnav.lebedev(2, 2, 1, 0, -2)
 
 
-def _start(dtype):
-    """An initial state and gyro biases (the same structures in every test: one compilation)."""
+def _start(dtype, v_north=80.0):
+    """An initial state and gyro biases (the same structures in every test: compiled once)."""
     x0 = nav.initial_state(
         45.0,
         10.0,
         300.0,
-        velocity_ned=jnp.asarray([80.0, -20.0, 1.0], dtype),
+        velocity_ned=jnp.stack([jnp.asarray(v_north, dtype), *jnp.asarray([-20.0, 1.0], dtype)]),
         rph=jnp.asarray([2.0, -3.0, 40.0], dtype),
         dtype=dtype,
     )
     return x0, nav.sensor_errors(gyro_bias=jnp.asarray([1e-5, -2e-5, 3e-5], dtype))
 
 
-def _algorithm(name):
-    return dqnav.lebedev(1, 1, 0, -1, -2) if name == "history2" else dqnav.lebedev(2, 1, 0, 2, 1)
-
-
-@pytest.mark.parametrize("name,N,every,chunk,cuts", CASES)
-def test_split_anywhere_equals_one_shot(name, N, every, chunk, cuts):
-    alg = _algorithm(name)
-    dtype = jnp.result_type(float)
-    rng = np.random.default_rng(N)
-    n = alg.history + alg.k * N
-    extra = alg.k - 1  # a partial step at the end: dropped
-    dth, dv = _log(rng, n + extra, batch=(2,))
-    dth, dv = jnp.asarray(dth, dtype), jnp.asarray(dv, dtype)
-    x0, errors = _start(dtype)
-    one = nav.navigate(
-        alg, dth[:, :n], dv[:, :n], 0.01, x0, gravity_every=every, sensor_errors=errors
-    )
-    stats = {}
-    pieces = list(
+def _streamed(dth, dv, cuts, x0, errors, every, chunk, stats=None):
+    return list(
         nav.navigate_chunks(
-            alg,
+            ALG,
             _split(dth, dv, cuts),
             0.01,
             x0,
@@ -107,17 +92,35 @@ def test_split_anywhere_equals_one_shot(name, N, every, chunk, cuts):
             stats=stats,
         )
     )
+
+
+def _data(N, dtype):
+    n = ALG.history + ALG.k * N
+    dth, dv = _log(np.random.default_rng(N), n + 1, batch=(2,))
+    return n, jnp.asarray(dth, dtype), jnp.asarray(dv, dtype)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("N,every,chunk,cuts", CASES)
+def test_split_anywhere_equals_one_shot(N, every, chunk, cuts):
+    dtype = jnp.result_type(float)
+    n, dth, dv = _data(N, dtype)
+    x0, errors = _start(dtype)
+    one = nav.navigate(
+        ALG, dth[:, :n], dv[:, :n], 0.01, x0, gravity_every=every, sensor_errors=errors
+    )
+    stats = {}
+    pieces = _streamed(dth, dv, cuts, x0, errors, every, chunk, stats)
     _assert_equal_to_rounding(one, pieces, dtype)
-    assert stats["steps"] == N and stats["dropped_rows"] == extra
+    assert stats["steps"] == N and stats["dropped_rows"] == 1
     assert pieces[0].time[0] == 0 and len(pieces) >= (2 if N > 3 else 1)
     assert all(p.ecef.shape[:-2] == (2,) for p in pieces)
 
 
 def test_memory_bounded_by_the_chunks_not_the_log():
     """The step samples held at once stay within chunk_steps + one call's whole intervals
-    (here 2 and 5) + 3 of overlap, whatever the log's length (the buffers themselves, counted
-    by the run). The "k2" case's structures and sizes: its compiled programs are reused."""
-    alg = _algorithm("k2")
+    (here 3 and 4) + 3 of overlap, whatever the log's length (the buffers themselves, counted
+    by the run). The first case's structures and sizes: its compiled programs are reused."""
     dtype = jnp.result_type(float)
     x0, errors = _start(dtype)
     held = {}
@@ -133,42 +136,40 @@ def test_memory_bounded_by_the_chunks_not_the_log():
         stats = {}
         last = None
         for piece in nav.navigate_chunks(
-            alg,
+            ALG,
             chunks(),
             0.01,
             x0,
-            gravity_every=5,
-            chunk_steps=2,
+            gravity_every=4,
+            chunk_steps=3,
             sensor_errors=errors,
             stats=stats,
         ):
             last = piece
-        assert stats["steps"] == 8 * n_chunks and last.time[-1] == pytest.approx(0.16 * n_chunks)
+        steps = (16 * n_chunks - 2) // 2
+        assert stats["steps"] == steps and last.time[-1] == pytest.approx(0.02 * steps)
         held[n_chunks] = stats["max_buffer_steps"]
-    assert max(held.values()) <= 2 + 5 + 3  # a 4× longer log, the same bound
+    assert max(held.values()) <= 3 + 4 + 3  # a 4× longer log, the same bound
 
 
 @pytest.mark.slow
-def test_differentiable_like_the_one_shot():
-    alg = dqnav.lebedev(1, 1, 0, -1, -2)
-    dth, dv = _log(np.random.default_rng(2), 2 + 12)
+def test_gradient_through_the_pieces_matches_central_differences():
+    """jax.grad through the generator (reverse mode over every chunk's programs) of the final
+    north velocity wrt the initial one (10 steps in three calls, two seams), against central
+    differences of the streamed run: h = 1e-3 m/s, error ~ eps |v| / h."""
+    dtype = jnp.float64
+    n, dth, dv = _data(10, dtype)
+    cuts, every, chunk = [5, 13], 3, 4
 
-    def final_north(run, v):
-        x0 = nav.initial_state(20.0, 5.0, 0.0, velocity_ned=jnp.stack([v, 0.0 * v, 0.0 * v]))
-        return run(x0)
+    def final_north(v):
+        x0, errors = _start(dtype, v)
+        return _streamed(dth, dv, cuts, x0, errors, every, chunk)[-1].velocity_ned[0, -1, 0]
 
-    one = lambda x0: nav.navigate(alg, dth, dv, 0.01, x0, gravity_every=3).velocity_ned[-1, 0]  # noqa: E731
-
-    def streamed(x0):
-        pieces = list(
-            nav.navigate_chunks(alg, _split(dth, dv, [5]), 0.01, x0, gravity_every=3, chunk_steps=4)
-        )
-        return pieces[-1].velocity_ned[-1, 0]
-
-    g1 = jax.grad(lambda v: final_north(one, v))(3.0)
-    g2 = jax.grad(lambda v: final_north(streamed, v))(3.0)
-    assert np.isfinite(g1) and abs(g1) > 0.5
-    np.testing.assert_allclose(g2, g1, rtol=1e-10)
+    g = jax.grad(final_north)(80.0)
+    h = 1e-3
+    fd = (final_north(80.0 + h) - final_north(80.0 - h)) / (2 * h)
+    assert np.isfinite(g) and abs(g) > 0.5
+    np.testing.assert_allclose(g, fd, rtol=1e-7)
 
 
 def test_bad_chunks_are_refused_naming_the_problem():

@@ -129,6 +129,8 @@ def navigate_chunks(
         each later one continues where the previous ended (``time`` counts from the start
         of the run, i k dt for state i). Under ``jax.grad``/``jvp`` of a function consuming
         the generator the pieces are differentiable like :func:`navigate`'s result.
+
+    The arguments are checked when it is called; each chunk as it is read.
     """
     earth, dt, k, hist = _check_run(algorithm, x0, earth, dt)
     if (
@@ -154,6 +156,11 @@ def navigate_chunks(
 
     run = _Run(earth, H, k, hist, m_run, seg_steps, chunk_steps, integrate_call, stats)
     run.sensor_errors = sensor_errors
+    return _pieces(run, chunks, x0, dt)
+
+
+def _pieces(run, chunks, x0, dt):
+    """The generator behind :func:`navigate_chunks`."""
     for item in chunks:
         dtheta, dv = _pair(item)
         dtheta, dv = _check_increments(dtheta, dv, run.dtype)
