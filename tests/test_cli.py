@@ -490,3 +490,35 @@ def test_evaluate_interpolates_the_output_to_a_reference_at_another_rate(tmp_pat
     cells = [x.strip() for x in row.split("|")[1:-1]]
     assert int(cells[1]) == len(tr)  # every reference time within the 2 s run
     assert float(cells[2]) < 1e-13 and float(cells[4]) < 1e-12  # rad; m/s of ~20 m/s
+
+
+def test_navigate_reference_errors_gathered_piece_by_piece_equal_the_whole_tables(tmp_path):
+    """The --reference errors of a streamed run: pieces cut anywhere (a reference time on a
+    seam counted once) give the same rows as the whole table, heading wrapped across ±180."""
+    from dqnav import nav
+    from dqnav.cli._navigate import _Reference
+
+    t = 0.02 * np.arange(60)
+    table = np.zeros((60, 14))
+    table[:, 0] = t
+    table[:, 1], table[:, 2], table[:, 3] = 45 + 1e-5 * t, 7 - 2e-5 * t, 100 + t
+    table[:, 4:7] = [1.0, -2.0, 0.5]
+    table[:, 9] = (170 + 200 * t + 180) % 360 - 180  # heading through ±180
+    ref = tmp_path / "ref.csv"
+    times = [0.0, 0.1, 0.2, 0.33, 0.4, 0.555, 1.0, 1.18, 2.0]  # 0.2, 0.4: on seams below
+    ref.write_text(
+        "time,lat,lon,alt,vn,ve,vd,heading\n"
+        + "".join(f"{s},45,7,100,1,-2,0.5,{(170 + 200 * s + 180) % 360 - 180}\n" for s in times)
+    )
+    earth = nav.Earth()
+    whole = _Reference(str(ref), earth)
+    whole.add(table)
+    pieces = _Reference(str(ref), earth)
+    for a, b in [(0, 1), (1, 11), (11, 21), (21, 22), (22, 60)]:  # rows 10, 20: t = 0.2, 0.4
+        pieces.add(table[a:b])
+    e1, e2 = whole.errors(), pieces.errors()
+    assert list(e1) == list(e2) and len(e1["time"]) == len(times) - 1  # 2.0 is after the run
+    for k in e1:
+        np.testing.assert_allclose(e2[k], e1[k], rtol=0, atol=1e-9, err_msg=k)
+    np.testing.assert_allclose(e1["heading"], 0, atol=1e-9)
+    np.testing.assert_allclose(e1["down"], -np.array(times[:-1]), rtol=1e-12)

@@ -43,7 +43,9 @@ def add_parser(sub):
         description="Navigate an IMU log on the rotating Earth (WGS-84, NED, body x forward "
         "y right z down) from an initial state. Output columns time,lat,lon,alt,vn,ve,vd,"
         "roll,pitch,heading,qw,qx,qy,qz (degrees, m, m/s; q body -> NED, scalar first). "
-        "With --reference, the error table against a reference trajectory and its plots.",
+        "With --reference, the error table against a reference trajectory and its plots. "
+        "Streamed: read and navigated in chunks (--chunk-steps), memory bounded whatever the "
+        "log's length; uniform sampling needed (dt: the median interval of the first rows).",
     )
     c.add_log_options(p)
     p.add_argument(
