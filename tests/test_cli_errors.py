@@ -216,3 +216,35 @@ def test_navigate_refuses_irregular_sampling(tmp_path, capsys):
     f = _write(tmp_path, rows, name="imu.txt", header=False)
     msg = _run(capsys, tmp_path, ["navigate", str(f), "--initial", "45,7,100,0,0,0,0,0,0"])
     assert f"{f}:21:" in msg and "uniform sampling" in msg
+
+
+@pytest.fixture
+def small_reads(monkeypatch):
+    """The command line's reader in chunks of 500 rows: errors late in a log come after
+    output rows were already streamed to the temporary file."""
+    from dqnav.cli import _common
+
+    opener = _common.open_reader
+    monkeypatch.setattr(_common, "open_reader", lambda args: opener(args, chunk_rows=500))
+
+
+@pytest.mark.slow
+def test_navigate_error_late_in_a_streamed_log_leaves_the_output_untouched(
+    tmp_path, capsys, small_reads
+):
+    rows = _rows(3000)
+    rows[2500] = rows[2500].replace("-9.8", "nan")  # file line 2502, in the sixth read
+    f = _write(tmp_path, rows)
+    argv = ["navigate", str(f), "--initial", "45,7,100,0,0,0,0,0,0", "--chunk-steps", "64"]
+    msg = _run(capsys, tmp_path, argv, existing="an earlier result\n")
+    assert f"{f}:2502:" in msg and "accel_z is nan" in msg
+
+
+def test_navigate_irregular_interval_late_in_a_streamed_log(tmp_path, capsys, small_reads):
+    t = 0.01 * np.arange(1, 3001)
+    t[2000:] += 0.004  # one interval of 14 ms (file line 2001), after four reads of 500 rows
+    rows = [f"{float(x)!r} 1e-6 0 0 0 0 -0.098" for x in t]
+    f = _write(tmp_path, rows, name="imu.txt", header=False)
+    argv = ["navigate", str(f), "--initial", "45,7,100,0,0,0,0,0,0", "--chunk-steps", "64"]
+    msg = _run(capsys, tmp_path, argv)
+    assert f"{f}:2001:" in msg and "uniform sampling" in msg
