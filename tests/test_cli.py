@@ -522,3 +522,29 @@ def test_navigate_reference_errors_gathered_piece_by_piece_equal_the_whole_table
         np.testing.assert_allclose(e2[k], e1[k], rtol=0, atol=1e-9, err_msg=k)
     np.testing.assert_allclose(e1["heading"], 0, atol=1e-9)
     np.testing.assert_allclose(e1["down"], -np.array(times[:-1]), rtol=1e-12)
+
+
+def test_navigate_row_times_are_the_logs_and_are_dropped_once_written():
+    """Each output row's time is its step's last row time (the initial state's: the end of
+    the past-data rows), and the rows' times are held only until their row is out."""
+    from dqnav.cli._navigate import _Times
+    from dqnav.io import ImuLog
+
+    k, hist = 2, 2
+    t = 0.01 * np.arange(1, 200)
+    times = _Times(k, hist)
+    first = ImuLog(t[:7], np.zeros((7, 3)), np.zeros((7, 3)), "increment")
+    times.start(first)
+    got, held = [], []
+    for a in range(0, 199, 7):
+        times.add(t[a : a + 7])
+        done = (len(t[: a + 7]) - hist) // k  # steps whose rows are in; output lags one
+        n = done - times.next_step
+        if n > 0:
+            got.append(times.take(n))
+        held.append(len(times.rows))
+    got = np.concatenate(got)
+    steps = np.arange(len(got))
+    want = np.where(steps == 0, t[hist - 1], t[np.maximum(hist + k * steps - 1, 0)])
+    np.testing.assert_array_equal(got, want)
+    assert len(got) == (len(t) - hist) // k and max(held) <= 7 + 2 * k
