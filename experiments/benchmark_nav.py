@@ -11,7 +11,11 @@ Rows (ratios = pyins time / dqnav time, measured in this one run; > 1 means dqna
    running the trajectories one after another (timed on ``--pyins-mc`` of them, throughput
    extrapolated);
 3. the gradient of a batch loss (mean squared final position error wrt the accelerometer
-   and gyro biases) against the forward batch: throughput ratio gradient / forward.
+   and gyro biases) against the forward batch: throughput ratio gradient / forward, once
+   with ``navigate``'s default adjoint (dqnav.integrate's RecursiveCheckpointAdjoint: every
+   mode) and once with ``adjoint=dqnav.BlockedAdjoint()`` (reverse mode only, the faster
+   reverse pass); each gradient is timed alternately with the forward batch so that both
+   see the same load.
 
     python experiments/benchmark_nav.py            # the full run
     python experiments/benchmark_nav.py --small    # 10⁴ steps, 50 trajectories of 1 000 steps
@@ -137,12 +141,11 @@ def main(argv=None):
     t_noise = best(lambda: draw(keys), a.repeat)
     n_g, n_a = draw(keys)
 
-    def mc(n_g, n_a, gyro_bias, accel_bias):
-        # navigate is batched over leading axes: one call runs the whole batch. (jax.vmap of
-        # it gives the same forward; its reverse mode through the gyro increments currently
-        # fails inside dqnav.integrate's default kernel, see docs/navigation.md.)
+    def mc(n_g, n_a, gyro_bias, accel_bias, **options):
+        # navigate is batched over leading axes: one call runs the whole batch (jax.vmap of
+        # it gives the same result).
         errs = nav.sensor_errors(gyro_bias=gyro_bias, accel_bias=accel_bias)
-        tr = nav.navigate(ALG, w + n_g, f + n_a, DT, x0, earth=EARTH, sensor_errors=errs)
+        tr = nav.navigate(ALG, w + n_g, f + n_a, DT, x0, earth=EARTH, sensor_errors=errs, **options)
         return tr.ecef[..., -1, :] - x0.ecef
 
     fwd = jax.jit(mc)
@@ -172,27 +175,39 @@ def main(argv=None):
         }
     )
 
-    # 3. Gradient of a batch loss wrt the biases (calibration), against the forward batch.
-    def loss(gb, ab):
-        return jnp.mean(jnp.sum(mc(n_g, n_a, gb, ab) ** 2, axis=-1))
+    # 3. Gradient of a batch loss wrt the biases (calibration), against the forward batch,
+    #    each gradient timed alternately with the forward (the same load for both).
+    for label, options in (
+        ("default adjoint", {}),
+        ("adjoint=dqnav.BlockedAdjoint()", {"adjoint": dqnav.BlockedAdjoint()}),
+    ):
 
-    grad = jax.jit(jax.grad(loss, argnums=(0, 1)))
-    jax.block_until_ready(grad(zb, zb))
-    t_g = best(lambda: grad(zb, zb), a.repeat)
-    rows.append(
-        {
-            "row": "gradient of the batch loss: forward time / gradient time",
-            "pyins s": "-",
-            "dqnav s": f"{t_g:.3f}",
-            "ratio pyins/dqnav": f"{t_mc / t_g:.2f}",
-        }
-    )
+        def loss(gb, ab, options=options):
+            return jnp.mean(jnp.sum(mc(n_g, n_a, gb, ab, **options) ** 2, axis=-1))
+
+        grad = jax.jit(jax.grad(loss, argnums=(0, 1)))
+        jax.block_until_ready(grad(zb, zb))
+        t_f, t_g = [], []
+        for _ in range(a.repeat):
+            t_f.append(best(lambda: fwd(n_g, n_a, zb, zb), 1))
+            t_g.append(best(lambda grad=grad: grad(zb, zb), 1))
+        t_f, t_g = min(t_f), min(t_g)
+        rows.append(
+            {
+                "row": f"gradient of the batch loss, {label}: forward time / gradient time",
+                "pyins s": "-",
+                "dqnav s": f"{t_g:.3f} (forward {t_f:.3f})",
+                "ratio pyins/dqnav": f"{t_f / t_g:.2f}",
+            }
+        )
 
     stem = "benchmark_nav_small" if a.small else "benchmark_nav"
     write_table(rows, stem)
     for r in rows:
         print(" | ".join(str(v) for v in r.values()))
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"jax {jax.__version__}, devices {jax.devices()}, cpu count {os.cpu_count()}")
+    print(f"load average at the end (1, 5, 15 min): {load}")
 
 
 if __name__ == "__main__":

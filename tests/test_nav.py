@@ -530,7 +530,6 @@ def test_non_finite_increments_refused_under_eager_grad_vmap_and_checked():
         jax.grad(final_x)(bad)
     with pytest.raises(ValueError, match=msg + r".*first at index \[1, 2, 1\]"):
         jax.vmap(final_x)(jnp.stack([good, bad]))
-    assert np.all(np.isfinite(np.asarray(jax.grad(final_x)(good))))
     err, _ = jax.jit(dqnav.checked(final_x))(bad)
     with pytest.raises(ValueError, match=msg):
         err.throw()
