@@ -45,7 +45,7 @@ import dqnav  # noqa: E402
 import dqnav.nav as nav  # noqa: E402
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
-from _results import write_table  # noqa: E402
+from _results import RESULTS, write_table  # noqa: E402
 
 DT = 0.01
 LAT, LON, ALT = 45.0, 10.0, 100.0
@@ -182,15 +182,16 @@ def main(argv=None):
         ("adjoint=dqnav.BlockedAdjoint()", {"adjoint": dqnav.BlockedAdjoint()}),
     ):
 
-        def loss(gb, ab, options=options):
+        def loss(gb, ab, n_g, n_a, options=options):
             return jnp.mean(jnp.sum(mc(n_g, n_a, gb, ab, **options) ** 2, axis=-1))
 
+        # The noise is an argument (as for the forward), not a constant folded into the program.
         grad = jax.jit(jax.grad(loss, argnums=(0, 1)))
-        jax.block_until_ready(grad(zb, zb))
+        jax.block_until_ready(grad(zb, zb, n_g, n_a))
         t_f, t_g = [], []
         for _ in range(a.repeat):
             t_f.append(best(lambda: fwd(n_g, n_a, zb, zb), 1))
-            t_g.append(best(lambda grad=grad: grad(zb, zb), 1))
+            t_g.append(best(lambda grad=grad: grad(zb, zb, n_g, n_a), 1))
         t_f, t_g = min(t_f), min(t_g)
         rows.append(
             {
@@ -206,8 +207,14 @@ def main(argv=None):
     for r in rows:
         print(" | ".join(str(v) for v in r.values()))
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    print(f"jax {jax.__version__}, devices {jax.devices()}, cpu count {os.cpu_count()}")
-    print(f"load average at the end (1, 5, 15 min): {load}")
+    env = (
+        f"jax {jax.__version__}, devices {jax.devices()}, cpu count {os.cpu_count()}; "
+        f"load average at the end (1, 5, 15 min): {load} (above the cpu count: the machine "
+        "was shared with other work while this ran)"
+    )
+    print(env)
+    with open(RESULTS / f"{stem}.md", "a") as fh:
+        fh.write(f"\n{env}\n")
 
 
 if __name__ == "__main__":

@@ -51,14 +51,21 @@ def test_high_dynamics_higher_order_algorithm_clearly_better():
     """Coning at 1.5 Hz with ~280 °/s peaks, 20 s at 200 Hz: the algorithm error dominates.
 
     pyins' class of algorithm gives the same attitude error in both (the same coning
-    correction); the k = 2 algorithm (1, 0, 2, 1) with 2μ₂ − 3kμ₁ = 0 beats pyins on every
-    row, and by more than 3× in roll, pitch and velocity.
+    correction: equal to 1e-4 as a body → ECEF rotation, within 2 % in NED roll, pitch and
+    heading, which also carry each navigator's own position error); the k = 2 algorithm
+    (1, 0, 2, 1) with 2μ₂ − 3kμ₁ = 0 beats pyins on every row, and by more than 3× in roll,
+    pitch and velocity.
     """
     ref, imu = E.high_dynamics(20.0)
     same = _errors(dqnav.lebedev(1, 1, 0, 0, -1), ref, imu)
     for col in ("roll", "pitch", "heading"):
         p_max, d_max = same[col][2], same[col][3]
         assert abs(d_max - p_max) < 0.02 * p_max, (col, p_max, d_max)
+    # Read as the body → ECEF rotation (free of the NED frame's tilt by each navigator's own
+    # position error) the two attitude errors are the same coning error, to 1e-4 of it.
+    for j in (0, 2):
+        p_att, d_att = same["attitude (ECEF)"][j], same["attitude (ECEF)"][j + 1]
+        assert abs(d_att - p_att) < 1e-4 * p_att, (j, p_att, d_att)
     better = _errors(dqnav.lebedev(2, 1, 0, 2, 1), ref, imu)
     for col, (_, _, p_max, d_max) in better.items():
         assert d_max < p_max, (col, p_max, d_max)
