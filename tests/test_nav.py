@@ -516,7 +516,7 @@ def test_bad_input_is_refused_with_the_argument_named():
 
 def test_non_finite_increments_refused_under_eager_grad_vmap_and_checked():
     """navigate's value checks are dqnav's own: they see through eager grad/vmap tracers and
-    run under jit inside dqnav.checked; a plain jit computes without them (NaN in, NaN out)."""
+    run under jit inside dqnav.checked (which reports the error; the values still compute)."""
     alg = dqnav.lebedev(1, 1, 0, 0, -1)
     x0 = nav.initial_state(10.0, 0.0, 0.0)
     good = jnp.full((5, 3), 1e-3)
@@ -530,9 +530,10 @@ def test_non_finite_increments_refused_under_eager_grad_vmap_and_checked():
         jax.grad(final_x)(bad)
     with pytest.raises(ValueError, match=msg + r".*first at index \[1, 2, 1\]"):
         jax.vmap(final_x)(jnp.stack([good, bad]))
-    err, _ = jax.jit(dqnav.checked(final_x))(bad)
+    checked = jax.jit(dqnav.checked(final_x))  # one program for both calls
+    err, out = checked(bad)
     with pytest.raises(ValueError, match=msg):
         err.throw()
-    err, out = jax.jit(dqnav.checked(final_x))(good)
+    assert np.isnan(float(out))  # the check reports; the computation itself runs on
+    err, out = checked(good)
     assert err.get() is None and np.isfinite(float(out))
-    assert np.isnan(float(jax.jit(final_x)(bad)))
