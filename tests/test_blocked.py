@@ -119,9 +119,8 @@ def test_chunked_blocked_equals_scan():
 
 
 def test_blocked_float32_and_vmap():
-    """float32 against float64 on the same (float32) increments: the blocked kernel's
-    compensated chain within 2 ε of the size of the state (the plain two-stage chain, which
-    rounds every component at every step, within √N ε)."""
+    """float32 against float64 on the same (float32) increments, both the blocked kernel and
+    the two-stage path within √N ε of the size of the state."""
     alg = ALGORITHMS[1]
     N = 21
     p, b = _increments(alg, (4,), N)
@@ -131,7 +130,7 @@ def test_blocked_float32_and_vmap():
     want = dqnav.integrate(alg, p32.astype(jnp.float64), b32.astype(jnp.float64)).theta
     eps = float(jnp.finfo(jnp.float32).eps)
     size = 1.0 + float(jnp.max(jnp.abs(want.dual)))
-    _close(got, want, 2 * eps * size)
+    _close(got, want, np.sqrt(N) * eps * size)
     _close(_two_stage(alg, p32, b32).theta, want, np.sqrt(N) * eps * size)
     vm = jax.jit(jax.vmap(lambda p_, b_: dqnav.integrate(alg, p_, b_).theta))(p, b)
     _close(vm, dqnav.integrate(alg, p, b).theta, 1e-14)

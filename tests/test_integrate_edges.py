@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import dqnav
-from dqnav.kernels import integrate_variant
+from dqnav.kernels import _tiles, integrate_variant
 
 ALG = dqnav.lebedev(2, 1, 0, 2, 1)
 
@@ -217,10 +217,12 @@ def _end_errors(p, b, **kw):
 
 
 def test_compensated_chain_float32_at_the_rounding_floor():
-    """2 000 steps in float32, three mirrored runs: θ_N within 2 ε of the identity in attitude
-    and 8 ε |W_I|max in W_I (the blocked kernel's chain carries its rounding residual; the
-    plain chain, rounding every component at every step, ends 12-22 ε away in attitude)."""
-    runs = [_mirrored(4000, jnp.float32, seed) for seed in range(3)]
+    """2 048 steps in float32, three mirrored runs: θ_N within 2 ε of the identity in attitude
+    and 8 ε |W_I|max in W_I (from ``COMPENSATE_FROM`` = 2 048 steps on, the blocked kernel's
+    chain carries its rounding residual; the plain chain, rounding every component at every
+    step, ends 12-22 ε away in attitude)."""
+    assert _tiles.COMPENSATE_FROM == 2048  # the size below is the first compensated one
+    runs = [_mirrored(2 * 2048, jnp.float32, seed) for seed in range(3)]
     p, b = (jnp.stack([r[i] for r in runs]) for i in range(2))
     traj = dqnav.integrate(ALG, p, b)
     eps = float(jnp.finfo(jnp.float32).eps)

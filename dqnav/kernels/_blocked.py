@@ -3,11 +3,12 @@ variant, and the default differentiable entry point built from the two.
 
 Both compute the whole step — Φ (2.2)/(2.6), ϑ = exp_dual(Φ), θ_i = θ_{i−1} ∘ ϑ_i (2.8)–(2.9) —
 ``block`` steps at a time, the factors by the same arithmetic as the two-stage path
-(:func:`dqnav.kernels.step_factors8`). The fast pass runs the chain compensated (θ carried
-with its rounding residual, :func:`dqnav.kernels._components.compensated_step`: long runs
-stay at the rounding floor of the factors); the autodiff-ready one, which only supplies
-derivatives, runs the plain chain of :func:`dqnav.kernels.chain_scan`, the same function to
-rounding. See ``docs/architecture.md``.
+(:func:`dqnav.kernels.step_factors8`). The fast pass runs the chain of
+:func:`dqnav.kernels.chain_scan`, compensated for runs of at least
+``_tiles.COMPENSATE_FROM`` steps (θ carried with its rounding residual,
+:func:`dqnav.kernels._components.compensated_step`: long runs stay at the rounding floor of
+the factors); the autodiff-ready one, which only supplies derivatives, runs the plain chain,
+the same function to rounding. See ``docs/architecture.md``.
 """
 
 from __future__ import annotations
@@ -97,7 +98,9 @@ def blocked_forward(C, p, b, theta0, k, h, renormalize, block, final, tile=TILE,
             new = run(*carry, g.rem + i * T, T)
             return new, (jnp.stack(carry[0][:8]) if starts else None)
 
-        theta = with_residuals(g.tile_of(theta_all, t0, IDENTITY))  # θ carried compensated
+        theta = g.tile_of(theta_all, t0, IDENTITY)
+        if g.compensated:  # θ carried with its rounding residual
+            theta = with_residuals(theta)
         # The short block (N mod block steps) runs first, on the freshly made output, so that
         # no dynamic update of the loop's output follows the loop.
         st = []

@@ -39,8 +39,9 @@ def blocked_bilinear(C, p, b, theta0, k, h, renormalize, block, final, tile=TILE
     of an iteration is a few hundred kB.
 
     The factors by the same arithmetic as the two-stage path (:func:`step_factors8`); the chain
-    compensated (θ carried with its rounding residual), so the two agree to the plain chain's
-    rounding, and long runs stay at the rounding floor of the factors.
+    that of :func:`chain_scan`, compensated in runs of at least ``_tiles.COMPENSATE_FROM``
+    steps (θ carried with its rounding residual: long runs stay at the rounding floor of the
+    factors), so the two agree to rounding.
 
     Reverse mode is a hand-built adjoint, blocked and tiled the same way (a ``custom_vjp``; see
     :func:`_blocked_bwd`). With all states returned, the backward pass reads the states

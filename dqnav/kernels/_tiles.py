@@ -29,6 +29,10 @@ STAGE_FROM = 3
 # than inside each of the four m_j that use it: a gain for four-row windows (six cross-product
 # pairs), a loss for two- and three-row windows, where XLA's recomputation is cheaper.
 MATERIALIZE_PHI0_FROM = 4
+# Runs of at least this many steps carry θ with its rounding residual (``Blocks.chain``). The
+# compensated step costs the forward pass about 1.2–1.9 × (docs/performance.md); a plain chain
+# of fewer steps ends within about √N ε |θ| ≤ 45 ε |θ| of the exact product anyway.
+COMPENSATE_FROM = 2048
 
 
 def lanes(size: int, itemsize: int) -> int:
@@ -70,8 +74,9 @@ class Blocks:
             autodiff-ready kernel, whose reverse mode under ``vmap`` cannot transpose a cond
             turned into a select.
         compensated: the chain carries θ with its rounding residual (16 components, see
-            :meth:`chain`); False: the plain chain on θ alone (8 components), for the
-            autodiff-ready kernel, whose tangent needs no compensation.
+            :meth:`chain`) if the run has at least ``COMPENSATE_FROM`` steps; False: the plain
+            chain on θ alone (8 components) always, for the autodiff-ready kernel, whose
+            tangent needs no compensation.
     """
 
     def __init__(
@@ -87,11 +92,11 @@ class Blocks:
         compensated=True,
     ):
         self.branch_free = branch_free
-        self.compensated = compensated
         self.k, self.h = k, h
         self.S = p.shape[:-2]
         self.n = p.shape[-2]
         self.N = (self.n - self.h) // self.k
+        self.compensated = bool(compensated) and self.N >= COMPENSATE_FROM
         self.Bt = math.prod(self.S)
         self.T = max(1, min(int(block), self.N))
         self.nb, self.rem = divmod(self.N, self.T)
