@@ -407,3 +407,26 @@ def test_padding_lanes():
             scale = float(np.abs(np.asarray(r)).max())
             assert scale > 0
             np.testing.assert_allclose(np.asarray(g), np.asarray(r), rtol=0, atol=1e-12 * scale)
+
+
+@pytest.mark.slow
+def test_gradients_of_a_compensated_run():
+    """From ``COMPENSATE_FROM`` steps on the forward pass carries θ with its rounding residual
+    while the derivatives (hand reverse mode recomputing states by the plain chain; the
+    default's tangent) use the plain chain: both gradients against autodiff of the two-stage
+    path, relative 1e-12."""
+    alg = ALGORITHMS[0]
+    N = _tiles.COMPENSATE_FROM
+    p, b = _increments(alg, (2,), N, seed=11)
+
+    def loss(C, path, adjoint=None):
+        kw = {} if adjoint is None else dict(adjoint=adjoint)
+        th = integrate_variant(dqnav.bilinear(2, C), p, b, states="final", path=path, **kw)
+        return jnp.sum(jnp.sin(3.0 * th.real)) + 0.1 * jnp.sum(th.dual**2)
+
+    C = jnp.asarray(alg.C)
+    want = jax.jit(jax.grad(lambda C_: loss(C_, "two_stage")))(C)
+    scale = float(jnp.max(jnp.abs(want)))
+    for adjoint in (dqnav.BlockedAdjoint(), dqnav.RecursiveCheckpointAdjoint()):
+        got = jax.jit(jax.grad(lambda C_, a=adjoint: loss(C_, "blocked", a)))(C)
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=0, atol=1e-12 * scale)
