@@ -1,14 +1,14 @@
 """The kernels behind :func:`dqnav.integrate`: the update (2.8)–(2.9) as a product chain.
 
 Public package, private modules (one concern each): ``_components`` (biquaternion arithmetic
-on eight component arrays: (2.2)/(2.6), exp_dual, products, renormalisation, the
-compensated step of long runs), ``_windows``
-(windows and rotation vectors of every step), ``_chains`` (sequential, associative and
-chunked chains over precomputed factors: the two-stage path), ``_tiles`` (batch tiles and
-blocks), ``_blocked`` (the blocked kernel: fast forward, autodiff-ready variant, the default
-entry point), ``_blocked_vjp`` (its hand-assembled reverse mode), ``_chunked`` (the chunked method
-on the blocked kernel), ``_reference`` (the DualQuaternion reference path), ``_adjoints``
-(the adjoint strategy objects), ``_dispatch`` (picks a kernel), ``_variants``.
+on eight component arrays: (2.2)/(2.6), exp_dual, products, renormalisation, the compensated
+step of long runs), ``_windows`` (windows and rotation vectors of every step), ``_chains``
+(sequential, associative and chunked chains over precomputed factors: the two-stage path),
+``_tiles`` (batch tiles and blocks), ``_blocked`` (the blocked kernel: fast forward,
+autodiff-ready variant, the default entry point), ``_blocked_vjp`` (its hand-assembled
+reverse mode), ``_chunked`` (the chunked method on the blocked kernel), ``_reference`` (the
+DualQuaternion reference path), ``_adjoints`` (the adjoint strategy objects), ``_dispatch``
+(picks a kernel), ``_variants``.
 
 Exported here, for benchmarks and experiments (implementation variants, not stable API: use
 :func:`dqnav.integrate`); all take the states as 8-tuples of component arrays unless said:
