@@ -43,7 +43,11 @@ def _lagrange_weights(nodes, a: float, b: float) -> np.ndarray:
 
 
 def _cubic_means(W, a: float, b: float, first: bool = True, last: bool = True):
-    """(1/H) ∫ W dt over [t_l + aH, t_l + bH] for every step l of a window of W, (..., S, 3).
+    """(1/H) ∫ (W − W(t_l)) dt over [t_l + aH, t_l + bH] for every step l of a window of W.
+
+    Returns (..., S, 3). The mean is formed from the differences W_i − W_l of the stencil's
+    samples to the step's first one (the weights sum to 1), so that its rounding scales with
+    the change of W over the stencil, not with |W| (which grows as g t at rest).
 
     From the samples W (..., P, 3) at the step boundaries, by the cubic through the
     samples l − 1 … l + 2 (one-sided at the run's two ends; the polynomial through all
@@ -60,7 +64,12 @@ def _cubic_means(W, a: float, b: float, first: bool = True, last: bool = True):
     def row(nodes, l):
         """The mean over the step starting at window index l, by the cubic through nodes."""
         w = _lagrange_weights(np.asarray(nodes) - l, a, b)
-        return sum(float(wi * scale) * W[..., i, :] for i, wi in zip(nodes, w, strict=True) if wi)
+        terms = [
+            float(wi * scale) * (W[..., i, :] - W[..., l, :])
+            for i, wi in zip(nodes, w, strict=True)
+            if wi and i != l
+        ]
+        return sum(terms) if terms else jnp.zeros_like(W[..., l, :])
 
     if first and last and P < 4:
         return jnp.stack([row(range(P), l) for l in range(P - 1)], axis=-2)
@@ -75,11 +84,11 @@ def _cubic_means(W, a: float, b: float, first: bool = True, last: bool = True):
         s_hi = hi - 1
     if s_hi > s_lo:
         w = _lagrange_weights([-1, 0, 1, 2], a, b) * scale
+        W_l = W[..., s_lo:s_hi, :]
         parts.append(
-            float(w[0]) * W[..., s_lo - 1 : s_hi - 1, :]
-            + float(w[1]) * W[..., s_lo:s_hi, :]
-            + float(w[2]) * W[..., s_lo + 1 : s_hi + 1, :]
-            + float(w[3]) * W[..., s_lo + 2 : s_hi + 2, :]
+            float(w[0]) * (W[..., s_lo - 1 : s_hi - 1, :] - W_l)
+            + float(w[2]) * (W[..., s_lo + 1 : s_hi + 1, :] - W_l)
+            + float(w[3]) * (W[..., s_lo + 2 : s_hi + 2, :] - W_l)
         )
     if last:
         parts.append(row(range(hi - 3, hi + 1), hi - 1)[..., None, :])
@@ -103,29 +112,79 @@ def _rot_z(v, angle):
     """R_z(angle) v for vectors (..., 3), angle broadcasting against v[..., 0]."""
     c, s = jnp.cos(angle), jnp.sin(angle)
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    return jnp.stack([c * x - s * y, s * x + c * y, z], axis=-1)
+    xr, yr = c * x - s * y, s * x + c * y
+    return jnp.stack([xr, yr, jnp.broadcast_to(z, xr.shape)], axis=-1)
 
 
-def _gravitation_inertial(earth: Earth, r_i, t):
-    """Gravitation in the inertial frame at r_i (..., 3) and time t since the start (...)."""
+def _gravitation_inertial(earth: Earth, r0, dr, t):
+    """Gravitation in the inertial frame at ρ(t) + dr (dr (..., 3), t since the start).
+
+    ρ(t) = R_z(ω t) r0 is the start point carried by the Earth's rotation, so the ECEF
+    position is r0 + R_z(−ω t) dr: formed once per evaluation, its rounding (half an ulp of
+    |r0|) enters the gravitation's value at its relative precision and is not carried on.
+    """
     wt = earth.rate * t
-    return _rot_z(earth.gravitation_at(_rot_z(r_i, -wt)), wt)
+    return _rot_z(earth.gravitation_at(r0 + _rot_z(dr, -wt)), wt)
+
+
+def _rotation_defects(rate: float, tau):
+    """(cos ωτ − 1, sin ωτ − ωτ, sin ωτ) for static τ (NumPy float64, no cancellation)."""
+    x = rate * np.asarray(tau, np.float64)
+    small = x * x * x / 6.0 * (x * x / 20.0 - 1.0)  # sin x − x to O(x⁷), for |x| < 1e-2
+    return -2.0 * np.sin(0.5 * x) ** 2, np.where(np.abs(x) < 1e-2, small, np.sin(x) - x), np.sin(x)
+
+
+def _reference_drift(earth: Earth, r0, T, tau):
+    """The start point's motion ρ(t) = R_z(ω t) r0 against its tangent line from T.
+
+    Returns ρ(T) + ρ̇(T) τ − ρ(T + τ) and ρ̇(T) − ρ̇(T + τ) at static offsets ``tau`` (a
+    float or a NumPy array (m,)), shapes broadcasting T (...) against r0 (..., 3): the
+    terms that turn the recurrence for the inertial r, V into one for dr = r − ρ, dV =
+    V − ρ̇ (exact: each is O(ω² τ² |r0|), computed from the small defects of R_z(ωτ)).
+    """
+    a, b, s = (np.asarray(x)[..., None] for x in _rotation_defects(earth.rate, tau))
+    dtype = r0.dtype
+    a, b, s = (jnp.asarray(x, dtype) for x in (a, b, s))
+    z = jnp.zeros_like(r0[..., 0])
+    p0 = jnp.stack([r0[..., 0], r0[..., 1], z], -1)  # the equatorial part of r0
+    jp0 = jnp.stack([-r0[..., 1], r0[..., 0], z], -1)  # ẑ × r0
+    if np.ndim(tau):  # T (L,), tau (m,): (..., L, m, 3)
+        p0, jp0 = p0[..., None, None, :], jp0[..., None, None, :]
+    angle = earth.rate * (T[..., None] if np.ndim(tau) else T)
+    dpos = -_rot_z(a * p0 + b * jp0, angle)
+    dvel = -earth.rate * _rot_z(a * jp0 - s * p0, angle)
+    return dpos, dvel
+
+
+def _two_sum(a, b):
+    """a + b as s + err exactly (Knuth's TwoSum, in the working dtype)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
 
 
 # --------------------------------------------------------------------------- low rate
-def _rkn_step(earth: Earth, r, V, G0, T, M, D_mid, D_end, dW_end):
-    """One Runge–Kutta–Nyström step of length M for Ë = g(r_n + V_n τ + D(τ) + E)."""
+def _rkn_step(earth: Earth, r0, carry, T, M, D_mid, D_end, dW_end):
+    """One Runge–Kutta–Nyström step of length M for Ë = g(r_n + V_n τ + D(τ) + E).
+
+    In the start-relative form: ``carry`` = (dr, er, dV, eV, G0), dr = r − ρ(T) and dV =
+    V − ρ̇(T) with their compensated-summation residuals er, eV (see
+    :func:`_reference_drift`), G0 the inertial gravitation at the node.
+    """
+    dr, er, dV, eV, G0 = carry
     h = 0.5 * M
-    g = lambda tau, E, Dtau: _gravitation_inertial(earth, r + V * tau + Dtau + E, T + tau)  # noqa: E731
-    G2 = g(h, 0.0, D_mid)
-    G3 = g(h, 0.25 * M * M * G0, D_mid)
-    G4 = g(M, 0.5 * M * M * G2, D_end)
+    (c_h, _), (c_M, cv_M) = _reference_drift(earth, r0, T, h), _reference_drift(earth, r0, T, M)
+    base = lambda tau, c: dr + (dV * tau + c)  # noqa: E731
+    g = lambda tau, pos: _gravitation_inertial(earth, r0, pos, T + tau)  # noqa: E731
+    G2 = g(h, base(h, c_h) + D_mid)
+    G3 = g(h, base(h, c_h) + (D_mid + 0.25 * M * M * G0))
+    G4 = g(M, base(M, c_M) + (D_end + 0.5 * M * M * G2))
     E_M = M * M / 6.0 * (G0 + G2 + G3)
     F_M = M / 6.0 * (G0 + 2.0 * G2 + 2.0 * G3 + G4)
-    r1 = r + V * M + D_end + E_M
-    V1 = V + dW_end + F_M
-    G1 = _gravitation_inertial(earth, r1, T + M)
-    return r1, V1, G1, E_M, F_M
+    dr1, er1 = _two_sum(dr, (dV * M + c_M) + (D_end + E_M) + (er + eV * M))
+    dV1, eV1 = _two_sum(dV, (dW_end + F_M) + (cv_M + eV))
+    G1 = _gravitation_inertial(earth, r0, dr1, T + M)
+    return (dr1, er1, dV1, eV1, G1), E_M, F_M
 
 
 def _default_gravity_every(H: float) -> int:
@@ -270,21 +329,27 @@ def _thrust(algorithm, dtheta, dv, theta0, method="scan", adjoint=None):
 
 
 def _inertial_start(earth: Earth, r0, v0):
-    """The low-rate recurrence's initial carry (r_i, V_i, g_i) at t = 0."""
-    V_i0 = v0 + earth.rate * jnp.stack([-r0[..., 1], r0[..., 0], jnp.zeros_like(r0[..., 2])], -1)
-    G_start = _gravitation_inertial(earth, r0, jnp.zeros((), r0.dtype))
-    return r0, V_i0, G_start
+    """The low-rate recurrence's initial carry (dr, er, dV, eV, g_i) at t = 0.
+
+    dr = r_i − ρ(t), dV = V_i − ρ̇(t) relative to the start point's inertial motion
+    ρ(t) = R_z(ω t) r0 (so dr = 0, dV = v0 at t = 0), er, eV their compensated-summation
+    residuals, g_i the inertial gravitation.
+    """
+    zero = jnp.zeros_like(r0)
+    G_start = _gravitation_inertial(earth, r0, zero, jnp.zeros((), r0.dtype))
+    return zero, zero, v0, zero, G_start
 
 
-def _intervals(earth: Earth, W, means, halves, H: float, m: int, n0, carry):
-    """Stages 2–3 on consecutive gravitation intervals: inertial r, V at their step ends.
+def _intervals(earth: Earth, r0, W, means, halves, H: float, m: int, n0, carry):
+    """Stages 2–3 on consecutive gravitation intervals: r, V at their step ends.
 
     W (..., S + 1, 3): the thrust velocity at the boundaries of S steps starting at
     interval ``n0`` (an int, possibly traced); ``means``, ``halves`` (..., S, 3): the
     :func:`_cubic_means` of W over each step and over its first half (None when no interval
-    has an odd size); ``carry`` = (r, V, g) inertial at the first node. The intervals have
-    ``m`` steps but the last, which has the S mod m left. Returns r_i, V_i (..., S, 3) and
-    the carry at the last node.
+    has an odd size); r0 (..., 3) the start position; ``carry`` = (dr, er, dV, eV, g) at
+    the first node (:func:`_inertial_start`). The intervals have ``m`` steps but the last,
+    which has the S mod m left. Returns dr_i, dV_i (..., S, 3), the inertial position and
+    velocity relative to ρ(t) = R_z(ω t) r0 and ρ̇(t), and the carry at the last node.
     """
     dtype = W.dtype
     S = W.shape[-2] - 1
@@ -296,7 +361,8 @@ def _intervals(earth: Earth, W, means, halves, H: float, m: int, n0, carry):
     W_start = W[..., : L * m : m, :]  # (..., L, 3): W(T_n)
     W_end = jnp.concatenate([W[..., m : L_full * m + 1 : m, :], W[..., S:, :]], axis=-2)[..., :L, :]
     dW_end = W_end - W_start
-    c = _by_interval(means, L, m) - W_start[..., None, :]
+    W_left = _by_interval(W[..., :S, :], L, m) - W_start[..., None, :]  # W(t_l) − W(T_n)
+    c = _by_interval(means, L, m) + W_left
     Dcum = H * jnp.cumsum(c, axis=-2)  # D at the end of step i of each interval
     dW = _by_interval(W[..., 1:, :], L, m) - W_start[..., None, :]
 
@@ -309,7 +375,7 @@ def _intervals(earth: Earth, W, means, halves, H: float, m: int, n0, carry):
         return out if size % 2 == 0 else out + half
 
     if any(sz % 2 for sz in sizes):
-        hm = _by_interval(halves, L, m) - W_start[..., None, :]
+        hm = _by_interval(halves, L, m) + W_left
         halves = 0.5 * H * hm  # ∫ over the first half of each step of (W − W(T_n))
     D_mid = []
     if L_full:
@@ -330,10 +396,9 @@ def _intervals(earth: Earth, W, means, halves, H: float, m: int, n0, carry):
     node_first = lambda x: jnp.moveaxis(x, -2, 0)  # noqa: E731
 
     def body(carry, xs):
-        r, V, G0 = carry
         Tn, dmid, dend, dwend = xs
-        r1, V1, G1, E_M, F_M = _rkn_step(earth, r, V, G0, Tn, m * H, dmid, dend, dwend)
-        return (r1, V1, G1), (r, V, G0, E_M, F_M, G1)
+        carry1, E_M, F_M = _rkn_step(earth, r0, carry, Tn, m * H, dmid, dend, dwend)
+        return carry1, (*carry, E_M, F_M, carry1[-1])
 
     xs = (T, node_first(D_mid), node_first(D_end), node_first(dW_end))
     outs = []
@@ -341,13 +406,14 @@ def _intervals(earth: Earth, W, means, halves, H: float, m: int, n0, carry):
         carry, ys = jax.lax.scan(body, carry, jax.tree_util.tree_map(lambda x: x[:L_full], xs))
         outs.append(ys)
     if rem:
-        r, V, G0 = carry
         tail = jax.tree_util.tree_map(lambda x: x[L_full], xs)
-        r1, V1, G1, E_M, F_M = _rkn_step(earth, r, V, G0, tail[0], rem * H, *tail[1:])
-        outs.append(jax.tree_util.tree_map(lambda x: x[None], (r, V, G0, E_M, F_M, G1)))
-        carry = (r1, V1, G1)
+        carry1, E_M, F_M = _rkn_step(earth, r0, carry, tail[0], rem * H, *tail[1:])
+        outs.append(jax.tree_util.tree_map(lambda x: x[None], (*carry, E_M, F_M, carry1[-1])))
+        carry = carry1
     nodes = jax.tree_util.tree_map(lambda *xs_: jnp.concatenate(xs_, axis=0), *outs)
-    r_n, V_n, G_n, E_M, F_M, G_1 = (jnp.moveaxis(x, 0, -2)[..., None, :] for x in nodes)
+    r_n, er_n, V_n, eV_n, G_n, E_M, F_M, G_1 = (jnp.moveaxis(x, 0, -2)[..., None, :] for x in nodes)
+    tau_all = np.arange(1, m + 1) * H
+    c_r, c_v = _reference_drift(earth, r0, T, tau_all)  # (..., L, m, 3)
 
     # Hermite interpolation of E, Ė inside each interval at its step ends τ = (i + 1) H.
     def interpolate(sl, size):
@@ -361,8 +427,13 @@ def _intervals(earth: Earth, W, means, halves, H: float, m: int, n0, carry):
             + col(h01) * F_M[..., sl, :, :]
             + col(h11 * M) * G_1[..., sl, :, :]
         )
-        r = r_n[..., sl, :, :] + col(tau) * V_n[..., sl, :, :] + Dcum[..., sl, :, :] + E
-        V = V_n[..., sl, :, :] + dW[..., sl, :, :] + F
+        r = r_n[..., sl, :, :] + (
+            (er_n[..., sl, :, :] + col(tau) * V_n[..., sl, :, :] + c_r[..., sl, :, :])
+            + (Dcum[..., sl, :, :] + E)
+        )
+        V = V_n[..., sl, :, :] + (
+            (eV_n[..., sl, :, :] + c_v[..., sl, :, :]) + (dW[..., sl, :, :] + F)
+        )
         return r, V
 
     parts = []
@@ -376,13 +447,18 @@ def _intervals(earth: Earth, W, means, halves, H: float, m: int, n0, carry):
     return r_i, V_i, carry
 
 
-def _to_ecef(earth: Earth, t, r_i, V_i, Lam):
-    """Stage 4: inertial r, V and Λ = q_ib back to ECEF at the times t (...) since the start."""
-    r_e = _rot_z(r_i, -earth.rate * t)
-    v_e = _rot_z(V_i, -earth.rate * t)
-    v_e = v_e - earth.rate * jnp.stack([-r_e[..., 1], r_e[..., 0], jnp.zeros_like(r_e[..., 2])], -1)
+def _to_ecef(earth: Earth, t, r0, dr, dV, Lam):
+    """Stage 4: r, V and Λ = q_ib back to ECEF at the times t (...) since the start.
+
+    With r_i = ρ + dr, V_i = ρ̇ + dV (ρ(t) = R_z(ω t) r0): r_e = r0 + R_z(−ω t) dr and
+    v_e = R_z(−ω t) (dV − ω ẑ × dr), no large terms cancelling; only the ECEF position's
+    final sum rounds at |r0| (float32: half an ulp of 6.4e6 m, 0.25 m).
+    """
+    d_e = _rot_z(dr, -earth.rate * t)
+    v_e = _rot_z(dV, -earth.rate * t)
+    v_e = v_e - earth.rate * jnp.stack([-d_e[..., 1], d_e[..., 0], jnp.zeros_like(d_e[..., 2])], -1)
     q_ei = axis_quaternion(-earth.rate * t, 2)
-    return r_e, v_e, qmul(q_ei, Lam)
+    return r0[..., None, :] + d_e, v_e, qmul(q_ei, Lam)
 
 
 def _needs_halves(S: int, m: int) -> bool:
@@ -402,12 +478,13 @@ def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
     Lam, W, _ = _thrust(algorithm, dtheta, dv, theta0, method, adjoint)
     halves = _cubic_means(W, 0.0, 0.5) if _needs_halves(N, m) else None
     start = _inertial_start(earth, r0, v0)
-    r_i, V_i, _ = _intervals(earth, W, _cubic_means(W, 0.0, 1.0), halves, H, m, 0, start)
-    r_i = jnp.concatenate([start[0][..., None, :], r_i], axis=-2)
-    V_i = jnp.concatenate([start[1][..., None, :], V_i], axis=-2)
+    means = _cubic_means(W, 0.0, 1.0)
+    dr, dV, _ = _intervals(earth, r0, W, means, halves, H, m, 0, start)
+    dr = jnp.concatenate([start[0][..., None, :], dr], axis=-2)
+    dV = jnp.concatenate([start[2][..., None, :], dV], axis=-2)
 
     t = jnp.arange(N + 1, dtype=dtype) * H
-    return (t, *_to_ecef(earth, t, r_i, V_i, Lam))
+    return (t, *_to_ecef(earth, t, r0, dr, dV, Lam))
 
 
 _run_jit = jax.jit(_run, static_argnums=(0, 6))

@@ -56,12 +56,13 @@ def _integrate_call(static, leaves, dtheta, dv, sensor_errors, real, dual):
 _integrate_jit = jax.jit(_integrate_call, static_argnums=0)
 
 
-def _segment(static, W, Lam, carry, n0, s):
+def _segment(static, r0, W, Lam, carry, n0, s):
     """Stages 2–4 on a window of W, Λ: the states at the ends of its whole intervals.
 
     The window starts at sample s − 2 (at 0 for the run's first window, whose output starts
     with the initial state) and goes one sample past its last step (to the run's end for its
-    last window); n0 = s / m.
+    last window); n0 = s / m; r0 the start position, ``carry`` the low-rate recurrence's
+    start-relative state (:func:`_inertial_start`).
     """
     earth, H, m, first, last = static
     lo = 0 if first else 2
@@ -69,14 +70,15 @@ def _segment(static, W, Lam, carry, n0, s):
     S = means.shape[-2]
     halves = _cubic_means(W, 0.0, 0.5, first, last) if _needs_halves(S, m) else None
     start = carry
-    r_i, V_i, carry = _intervals(earth, W[..., lo : lo + S + 1, :], means, halves, H, m, n0, carry)
+    Wa = W[..., lo : lo + S + 1, :]
+    dr, dV, carry = _intervals(earth, r0, Wa, means, halves, H, m, n0, carry)
     t = (s + jnp.arange(1, S + 1)).astype(W.dtype) * H
     Lam = Lam[..., lo + 1 - first : lo + S + 1, :]
     if first:  # the initial state, as in one shot
         t = jnp.concatenate([jnp.zeros(1, W.dtype), t])
-        r_i = jnp.concatenate([start[0][..., None, :], r_i], axis=-2)
-        V_i = jnp.concatenate([start[1][..., None, :], V_i], axis=-2)
-    return (t, *_to_ecef(earth, t, r_i, V_i, Lam)), carry
+        dr = jnp.concatenate([start[0][..., None, :], dr], axis=-2)
+        dV = jnp.concatenate([start[2][..., None, :], dV], axis=-2)
+    return (t, *_to_ecef(earth, t, r0, dr, dV, Lam)), carry
 
 
 _segment_jit = jax.jit(_segment, static_argnums=0)
@@ -186,6 +188,7 @@ class _Run:
         _, _, r0, v0, q0 = _prepare(dtheta, dv, x0, None, dt, self.batch)
         theta = DualQuaternion.from_attitude_velocity(q0, jnp.zeros_like(r0))
         self.real, self.dual = theta.real, theta.dual
+        self.r0 = r0  # positions are carried relative to it (float32: no rounding at |r0|)
         self.carry = _inertial_start(self.earth, r0, v0)
         self.rows_p = np.zeros((*self.batch, 0, 3), self.dtype)  # rows not yet integrated
         self.rows_b = self.rows_p  # (the first `hist` of them past data)
@@ -265,6 +268,7 @@ class _Run:
             static = (self.earth, self.H, m, first, last)
             out, self.carry = _segment_jit(
                 static,
+                self.r0,
                 self.W[..., a:b, :],
                 self.Lam[..., a:b, :],
                 self.carry,
