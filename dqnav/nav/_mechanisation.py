@@ -280,6 +280,18 @@ def navigate(
         ``velocity_ned``, ``quaternion`` body → NED, ``rph``, ``ecef``).
 
     A log too long for memory: :func:`navigate_chunks` (the same arithmetic, chunk by chunk).
+
+    Precision: the run works in the increments' dtype. The low-rate recurrence carries the
+    inertial position and velocity relative to the start point's own inertial motion
+    R_z(ω t) r0 (with compensated sums), so rounding does not accumulate at |r| ≈ 6.4e6 m
+    step by step; r0 + R_z(−ω t) dr is formed only for the gravitation and the output. In
+    float32 (x64 off) the output ECEF position therefore carries its own rounding, half an
+    ulp of |r| (0.25–0.5 m, at most ε|r|/2 ≈ 0.4 m), and lat/lon in degrees resolve about
+    0.4 m; on the Bosch 10 s log float32 stays within 0.25 m of float64 (same inputs).
+    At rest, the unstable vertical channel (k² = 2g/R) grows a gravitation rounding of
+    order ε g as ε g (cosh kt − 1)/k²: about 0.1 m after 10 min but tens of metres after
+    an hour in float32 (float64: below a micrometre) — long unaided float32 runs need an
+    altitude aid or float64.
     """
     earth, dt, k, history = _check_run(algorithm, x0, earth, dt)
     dtheta, dv = _check_increments(dtheta, dv)

@@ -132,7 +132,10 @@ def navigate_chunks(
         of the run, i k dt for state i). Under ``jax.grad``/``jvp`` of a function consuming
         the generator the pieces are differentiable like :func:`navigate`'s result.
 
-    The arguments are checked when it is called; each chunk as it is read.
+    The arguments are checked when it is called; each chunk as it is read. Precision as
+    for :func:`navigate` (positions carried relative to the start point, no rounding at
+    |r| accumulating from chunk to chunk; float32 output ECEF rounded to half an ulp of
+    |r|, ≈ 0.4 m at most).
     """
     earth, dt, k, hist = _check_run(algorithm, x0, earth, dt)
     if (
