@@ -164,16 +164,23 @@ def _two_sum(a, b):
 
 
 # --------------------------------------------------------------------------- low rate
-def _rkn_step(earth: Earth, r0, carry, T, M, D_mid, D_end, dW_end):
+def _node_drifts(earth: Earth, r0, T, M):
+    """Per node T (L,): the drift terms at τ = M/2 (position) and τ = M (both), (..., L, 3)."""
+    c_r, c_v = _reference_drift(earth, r0, T, np.array([0.5 * M, M]))
+    return c_r[..., 0, :], c_r[..., 1, :], c_v[..., 1, :]
+
+
+def _rkn_step(earth: Earth, r0, carry, T, M, D_mid, D_end, dW_end, drifts):
     """One Runge–Kutta–Nyström step of length M for Ë = g(r_n + V_n τ + D(τ) + E).
 
     In the start-relative form: ``carry`` = (dr, er, dV, eV, G0), dr = r − ρ(T) and dV =
     V − ρ̇(T) with their compensated-summation residuals er, eV (see
-    :func:`_reference_drift`), G0 the inertial gravitation at the node.
+    :func:`_reference_drift`), G0 the inertial gravitation at the node; ``drifts`` the
+    node's :func:`_node_drifts`.
     """
     dr, er, dV, eV, G0 = carry
     h = 0.5 * M
-    (c_h, _), (c_M, cv_M) = _reference_drift(earth, r0, T, h), _reference_drift(earth, r0, T, M)
+    c_h, c_M, cv_M = drifts
     base = lambda tau, c: dr + (dV * tau + c)  # noqa: E731
     g = lambda tau, pos: _gravitation_inertial(earth, r0, pos, T + tau)  # noqa: E731
     G2 = g(h, base(h, c_h) + D_mid)
@@ -408,18 +415,21 @@ def _intervals(earth: Earth, r0, W, means, halves, H: float, m: int, n0, carry):
     node_first = lambda x: jnp.moveaxis(x, -2, 0)  # noqa: E731
 
     def body(carry, xs):
-        Tn, dmid, dend, dwend = xs
-        carry1, E_M, F_M = _rkn_step(earth, r0, carry, Tn, m * H, dmid, dend, dwend)
+        Tn, dmid, dend, dwend, drifts = xs
+        carry1, E_M, F_M = _rkn_step(earth, r0, carry, Tn, m * H, dmid, dend, dwend, drifts)
         return carry1, (*carry, E_M, F_M, carry1[-1])
 
+    drifts = _node_drifts(earth, r0, T[:L_full], m * H)
     xs = (T, node_first(D_mid), node_first(D_end), node_first(dW_end))
+    xs_full = jax.tree_util.tree_map(lambda x: x[:L_full], xs) + (tuple(map(node_first, drifts)),)
     outs = []
     if L_full:
-        carry, ys = jax.lax.scan(body, carry, jax.tree_util.tree_map(lambda x: x[:L_full], xs))
+        carry, ys = jax.lax.scan(body, carry, xs_full)
         outs.append(ys)
     if rem:
         tail = jax.tree_util.tree_map(lambda x: x[L_full], xs)
-        carry1, E_M, F_M = _rkn_step(earth, r0, carry, tail[0], rem * H, *tail[1:])
+        drifts = tuple(d[..., 0, :] for d in _node_drifts(earth, r0, T[L_full:], rem * H))
+        carry1, E_M, F_M = _rkn_step(earth, r0, carry, tail[0], rem * H, *tail[1:], drifts)
         outs.append(jax.tree_util.tree_map(lambda x: x[None], (*carry, E_M, F_M, carry1[-1])))
         carry = carry1
     nodes = jax.tree_util.tree_map(lambda *xs_: jnp.concatenate(xs_, axis=0), *outs)
