@@ -155,11 +155,11 @@ def test_memory_bounded_by_the_chunks_not_the_log():
 @pytest.mark.slow
 def test_gradient_through_the_pieces_matches_central_differences():
     """jax.grad through the generator (reverse mode over every chunk's programs) of the final
-    north velocity wrt the initial one (10 steps in three calls, two seams), against central
-    differences of the streamed run: h = 1e-3 m/s, error ~ eps |v| / h."""
+    north velocity wrt the initial one (the first case: 29 steps in calls of 3, nine seams),
+    against central differences of the streamed run: h = 1e-3 m/s, error ~ eps |v| / h."""
     dtype = jnp.float64
-    n, dth, dv = _data(10, dtype)
-    cuts, every, chunk = [5, 13], 3, 4
+    n, dth, dv = _data(29, dtype)  # the first case's structures: its programs are reused
+    cuts, every, chunk = [1, 2, 7, 7, 12, 19, 26, 40, 55], 4, 3
 
     def final_north(v):
         x0, errors = _start(dtype, v)
