@@ -10,8 +10,12 @@ i the inertial frame that coincides with ECEF at the initial time:
    low-rate interval of ``gravity_every`` steps, D(τ) = ∫ (W − W(T_n)) and ΔW(τ).
 3. Low rate, sequential: r̈ = f_i + g_grav(r, t) written as r(T_n + τ) = r_n + V_n τ + D(τ)
    + E(τ), Ë = g_grav(r), integrated by a fourth-order Runge–Kutta–Nyström step per interval;
-   E and Ė between the nodes by cubic Hermite interpolation.
-4. Parallel again: rotate r, V, Λ back to ECEF at each step time.
+   E and Ė between the nodes by cubic Hermite interpolation. r and V are carried relative
+   to the start point's inertial motion ρ(t) = R_z(ω t) r0, dr = r − ρ and dV = V − ρ̇ (the
+   same recurrence plus ρ's exact drift off its tangent line), in TwoSum-compensated sums:
+   no rounding at |r| ≈ 6.4e6 m accumulates from node to node (float32 included).
+4. Parallel again: back to ECEF at each step time, r_e = r0 + R_z(−ω t) dr,
+   v_e = R_z(−ω t) (dV − ω ẑ × dr), q_eb = q_z(−ω t) ∘ Λ.
 """
 
 from __future__ import annotations
