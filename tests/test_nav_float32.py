@@ -117,3 +117,32 @@ def test_float32_bosch_log_within_its_resolution_of_float64():
     assert dvel <= 200 * EPS * nav.Earth().rate * R, dvel
     assert dq <= 64 * EPS, dq
     assert np.ptp(np.asarray(b.rph[:, 2])) > 300  # a real motion: the log's one turn
+
+
+@pytest.mark.both_modes
+def test_float32_equatorial_circle_closed_form_to_a_few_eps():
+    """A body on a circle in the equatorial plane at a constant inertial rate n (central
+    gravitation, constant body rate and specific force: closed form, as in tests/test_nav.py)
+    navigated in float32 for 30 s (3 000 steps, 300 gravitation nodes): position within
+    4 ε R and velocity within 8 ε R n of the truth (the start-absolute recurrence: 52 ε R
+    after these 300 nodes)."""
+    earth, n_rate, dt, N = nav.Earth(), 2e-3, 0.01, 3000
+    R = earth.a + 1000.0
+    g = float(earth.gravitation_ecef(jnp.asarray([R, 0.0, 0.0], F32))[0])
+    q0 = nav.rph_to_quaternion(jnp.asarray([10.0, -20.0, 40.0], F32))
+    w_b = dqnav.qrotate(dqnav.qconj(q0), jnp.asarray([0, 0, n_rate], F32))
+    f_b = dqnav.qrotate(dqnav.qconj(q0), jnp.asarray([-g - n_rate**2 * R, 0, 0], F32))
+    x0 = nav.initial_state(
+        ecef=jnp.asarray([R, 0, 0], F32),
+        velocity_ecef=jnp.asarray([0, (n_rate - earth.rate) * R, 0], F32),
+        quaternion_eb=q0,
+    )
+    p, b = (jnp.broadcast_to(x * dt, (N, 3)) for x in (w_b, f_b))
+    tr = nav.navigate(dqnav.uncompensated(1), p, b, dt, x0)
+    a = (n_rate - earth.rate) * np.arange(N + 1) * dt  # the Earth-relative angle, float64
+    r = R * np.stack([np.cos(a), np.sin(a), 0 * a], -1)
+    v = R * (n_rate - earth.rate) * np.stack([-np.sin(a), np.cos(a), 0 * a], -1)
+    dp = np.abs(np.asarray(tr.ecef, np.float64) - r).max() / R
+    dvel = np.abs(np.asarray(tr.velocity_ecef, np.float64) - v).max() / (R * n_rate)
+    assert dp <= 4 * EPS, dp / EPS
+    assert dvel <= 8 * EPS, dvel / EPS
