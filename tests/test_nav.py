@@ -236,10 +236,12 @@ def test_circular_path_closed_form_to_rounding(alg):
     p, b, x0, truth, speed, R = _circle(DTYPE, N, dt)
     tr = nav.navigate(alg, p, b, dt, x0)  # default: about 0.1 s per gravitation update
     r, v, q = truth(tr.time)
-    nodes = N // alg.k // round(0.1 / (alg.k * dt))
-    tol = 30 * EPS * np.sqrt(nodes)  # rounding of the low-rate recurrence, a random walk
-    assert np.abs(np.asarray(tr.ecef) - r).max() / R < tol
-    assert np.abs(np.asarray(tr.velocity_ecef) - v).max() / speed < tol
+    # Positions and velocities are carried relative to the start point's inertial motion with
+    # compensated sums: rounding at |r| does not accumulate over the nodes (measured in both
+    # modes: position 0.7 ε R, velocity 1.6 ε × speed; the start-absolute recurrence reached
+    # 18 ε R in float64 and 175 ε R in float32).
+    assert np.abs(np.asarray(tr.ecef) - r).max() / R < 4 * EPS
+    assert np.abs(np.asarray(tr.velocity_ecef) - v).max() / speed < 8 * EPS
     assert np.abs(np.abs(np.sum(np.asarray(tr.quaternion_eb) * q, -1)) - 1).max() < 8 * EPS
 
 
