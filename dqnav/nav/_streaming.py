@@ -24,14 +24,16 @@ import numpy as np
 
 from .._dual_quaternion import DualQuaternion
 from ._earth import Earth
+from ._low_rate import (
+    _cubic_means,
+    _intervals,
+    _needs_halves,
+)
 from ._mechanisation import (
     _check_increments,
     _check_run,
-    _cubic_means,
     _gravity_every,
     _inertial_start,
-    _intervals,
-    _needs_halves,
     _prepare,
     _thrust,
     _to_ecef,
