@@ -5,9 +5,33 @@
 the core checks hold in both modes. Tolerances in such tests scale with the dtype's epsilon.
 """
 
+import atexit
 import os
+import shutil
+import tempfile
 
-import jax
+# Compile time, not semantics. Most of the suite's time is XLA compiling small programs, so
+# the tests compile with LLVM's optimisation level 0 (XLA:CPU keeps IEEE semantics at every
+# level: no fast-math, no reassociation) and share one persistent compilation cache among
+# the pytest-xdist workers and every subprocess they start (the x64-off rerun, notebooks, the
+# command line, the benchmark smoke run): a program one process compiled, another loads.
+# Both are environment variables, inherited by subprocesses; the cache is a fresh directory
+# per run, removed at exit by the process that made it. ``DQNAV_TEST_XLA_DEFAULT=1`` keeps
+# XLA's default optimisation level (what users and the benchmarks get).
+# Subprocesses that set XLA_FLAGS themselves (a forced device count) add
+# $DQNAV_TEST_XLA_EXTRA to them.
+if os.environ.get("DQNAV_TEST_XLA_DEFAULT") != "1":
+    os.environ.setdefault("DQNAV_TEST_XLA_EXTRA", "--xla_backend_optimization_level=0")
+    _flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_backend_optimization_level" not in _flags:
+        os.environ["XLA_FLAGS"] = f"{_flags} {os.environ['DQNAV_TEST_XLA_EXTRA']}".strip()
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _cache = tempfile.mkdtemp(prefix="dqnav-tests-jax-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+
+import jax  # noqa: E402
 
 X64 = os.environ.get("DQNAV_TEST_X64", "1") != "0"
 jax.config.update("jax_enable_x64", X64)

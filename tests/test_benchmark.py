@@ -23,6 +23,9 @@ ROOT = pathlib.Path(__file__).parent.parent
 def test_benchmark_smoke_run(tmp_path):
     out = tmp_path / "smoke"
     env = {key: val for key, val in os.environ.items() if key != "XLA_FLAGS"}
+    # The script's own device count, plus the suite's compile-time flags (tests/conftest.py).
+    extra = os.environ.get("DQNAV_TEST_XLA_EXTRA", "")
+    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count=2 {extra}".strip()
     run = subprocess.run(
         [sys.executable, "experiments/benchmark.py", "--smoke", "--out", str(out)],
         cwd=ROOT,
@@ -79,7 +82,7 @@ def test_benchmark_smoke_run(tmp_path):
     for name, diff in res["checks"].items():
         assert diff < (1e-6 if "float32" in name else 1e-13), (name, diff)
     assert res["copy_bandwidth_GBps"] > 0
-    assert res["machine"]["xla_flags"] == "--xla_force_host_platform_device_count=2"
+    assert res["machine"]["xla_flags"] == env["XLA_FLAGS"]  # recorded as given
 
 
 @pytest.mark.slow

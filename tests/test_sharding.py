@@ -18,7 +18,8 @@ import dqnav
 SCRIPT = textwrap.dedent(
     """
     import os
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    os.environ["XLA_FLAGS"] = ("--xla_force_host_platform_device_count=4 "
+                               + os.environ.get("DQNAV_TEST_XLA_EXTRA", ""))
     import jax
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
@@ -201,7 +202,7 @@ DISTRIBUTED_WORKER = textwrap.dedent(
     """
     import os, sys
     pid, port, out = int(sys.argv[1]), sys.argv[2], sys.argv[3]
-    os.environ.pop("XLA_FLAGS", None)  # one CPU device per process
+    os.environ["XLA_FLAGS"] = os.environ.get("DQNAV_TEST_XLA_EXTRA", "")  # one CPU device
     import jax
     jax.config.update("jax_enable_x64", True)
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
