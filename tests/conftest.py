@@ -11,8 +11,10 @@ import shutil
 import tempfile
 
 # Compile time, not semantics. Most of the suite's time is XLA compiling small programs, so
-# the tests compile with LLVM's optimisation level 0 (XLA:CPU keeps IEEE semantics at every
-# level: no fast-math, no reassociation) and share one persistent compilation cache among
+# the tests compile with LLVM's optimisation level 0 (no fast-math or reassociation at any
+# level; where LLVM contracts a product and a sum into an FMA may differ, a last-bit change;
+# no test compares with values computed at another level, and the notebooks' stated numbers
+# are rounded) and share one persistent compilation cache among
 # the pytest-xdist workers and every subprocess they start (the x64-off rerun, notebooks, the
 # command line, the benchmark smoke run): a program one process compiled, another loads.
 # Both are environment variables, inherited by subprocesses; the cache is a fresh directory
