@@ -16,7 +16,8 @@ import tempfile
 # no test compares with values computed at another level, and the notebooks' stated numbers
 # are rounded) and share one persistent compilation cache among
 # the pytest-xdist workers and every subprocess they start (the x64-off rerun, notebooks, the
-# command line, the benchmark smoke run): a program one process compiled, another loads.
+# command line, the benchmark smoke run): a program one process compiled, another loads
+# (every program, however quick to compile: many are small eager operations).
 # Both are environment variables, inherited by subprocesses; the cache is a fresh directory
 # per run, removed at exit by the process that made it. ``DQNAV_TEST_XLA_DEFAULT=1`` keeps
 # XLA's default optimisation level (what users and the benchmarks get).
@@ -47,9 +48,10 @@ _FIRST = ("test_x64_off.py", "test_notebooks.py", "test_benchmark.py", "test_sha
 def pytest_collection_modifyitems(config, items):
     """The longest tests first, then those marked ``slow`` (stable sort, else file order).
 
-    The suite runs on two pytest-xdist workers, which take tests in this order: started
-    first, the long ones spread over both workers instead of leaving one of them finishing
-    the last while the other idles (the x64-off rerun, started last, was the whole tail).
+    The suite runs on two pytest-xdist workers (``--dist worksteal``: each starts on its
+    share of this order and takes tests from the other's queue when it runs dry): started
+    first, the long ones never leave one worker finishing the last while the other idles
+    (the x64-off rerun, started last, was the whole tail).
     """
 
     def rank(item):
