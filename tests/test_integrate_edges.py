@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from user_algorithms import UserForm
 
 import dqnav
 from dqnav.kernels import _tiles, integrate_variant
@@ -85,25 +86,12 @@ def test_nan_in_theta0_or_coefficients_refused_eagerly_and_under_checked_jit():
     with pytest.raises(Exception, match="p .gyro increments. contains NaN"):
         err.throw()
 
-    @jax.tree_util.register_dataclass
-    @dataclasses.dataclass(frozen=True)
-    class Form:  # a user's algorithm exposing its bilinear form (no construction checks)
-        M: jax.Array
-        k = 2
-        history = 0
-
-        def bilinear_coefficients(self):
-            return jnp.triu(self.M, 1)
-
-        def dual_rotation_vector(self, p, b):
-            return dqnav.Bilinear(self.bilinear_coefficients(), 2).dual_rotation_vector(p, b)
-
     M = jnp.asarray(ALG.C).at[0, 1].set(jnp.nan)
     with pytest.raises(ValueError, match="coefficients.*contains NaN"):
-        dqnav.integrate(Form(M), p, b)
+        dqnav.integrate(UserForm(M), p, b)
     with pytest.raises(ValueError, match="coefficients.*contains NaN"):
-        jax.grad(lambda M_: jnp.sum(dqnav.integrate(Form(M_), p, b).theta.dual))(M)
-    err, _ = jax.jit(dqnav.checked(lambda M_: dqnav.integrate(Form(M_), p, b)))(M)
+        jax.grad(lambda M_: jnp.sum(dqnav.integrate(UserForm(M_), p, b).theta.dual))(M)
+    err, _ = jax.jit(dqnav.checked(lambda M_: dqnav.integrate(UserForm(M_), p, b)))(M)
     with pytest.raises(Exception, match="coefficients.*contains NaN"):
         err.throw()
 

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from user_algorithms import UserForm
 
 import dqnav
 from dqnav.kernels import integrate_variant
@@ -236,22 +237,6 @@ def test_states_final_and_checkpointed_two_stage(alg):
 
 class SubBilinear(dqnav.Bilinear):
     """A subclass of Bilinear (not a registered pytree of its own)."""
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class UserForm:
-    """A user's algorithm exposing its bilinear form, unrelated to Bilinear by type."""
-
-    M: jax.Array
-    k = 2
-    history = 0
-
-    def bilinear_coefficients(self):
-        return jnp.triu(self.M, 1)
-
-    def dual_rotation_vector(self, p, b):
-        return dqnav.Bilinear(self.bilinear_coefficients(), 2).dual_rotation_vector(p, b)
 
 
 def test_kernels_are_chosen_by_capability_not_by_type():
