@@ -23,10 +23,10 @@ from ._algorithm import bilinear_form, check_algorithm
 from ._checks import check_finite, check_last_axis
 from ._dual_quaternion import DualQuaternion, exp_dual
 from .kernels._adjoints import (
-    DEFAULT_ADJOINT,
     BlockedAdjoint,
     RecursiveCheckpointAdjoint,
     check_adjoint,
+    resolve_adjoint,
 )
 from .kernels._dispatch import Options, resolve_path, run_kernel
 from .kernels._windows import step_windows
@@ -199,7 +199,7 @@ def integrate(
     method: str = "scan",
     states: str = "all",
     renormalize: bool = True,
-    adjoint: RecursiveCheckpointAdjoint | BlockedAdjoint = DEFAULT_ADJOINT,
+    adjoint: RecursiveCheckpointAdjoint | BlockedAdjoint | None = None,
     chunk: int | None = None,
     normalize_theta0: bool = False,
 ) -> Trajectory:
@@ -229,10 +229,12 @@ def integrate(
             :class:`Trajectory` of batch shape (..., 1) whose ``.final`` equals that of the
             full result, without writing the (..., N + 1) output.
         renormalize: project each state onto the unit biquaternions (default True).
-        adjoint: how derivatives are formed: :class:`dqnav.RecursiveCheckpointAdjoint`
-            (default; every mode, bounded reverse-mode memory, ``checkpoint_every``) or
-            :class:`dqnav.BlockedAdjoint` (hand-assembled reverse mode, the fastest gradient;
-            no forward mode).
+        adjoint: how derivatives are formed (every mode either way, bounded reverse-mode
+            memory): :class:`dqnav.BlockedAdjoint` (the blocked kernel's hand-assembled
+            adjoint, the fastest gradient) or :class:`dqnav.RecursiveCheckpointAdjoint`
+            (JAX's autodiff of a chain checkpointed every ``checkpoint_every`` steps, on
+            every path). None (default): ``BlockedAdjoint()`` where the blocked kernel runs,
+            ``RecursiveCheckpointAdjoint()`` elsewhere.
         chunk: steps per chunk, ``method="chunked"`` only (default about N / 512, a divisor
             of N where one is near, on the blocked kernel; about √(16 N) otherwise).
         normalize_theta0: project θ₀ onto the unit biquaternions (dividing by its dual norm)
@@ -287,7 +289,7 @@ def _check_options(options: Options, has_form: bool) -> None:
     elif isinstance(adjoint, BlockedAdjoint):
         if resolve_path(options, has_form) != "blocked":
             raise ValueError(
-                "adjoint=dqnav.BlockedAdjoint() is the blocked kernel's reverse mode: it needs "
+                "adjoint=dqnav.BlockedAdjoint() is the blocked kernel's adjoint: it needs "
                 "an algorithm with a bilinear form (bilinear_coefficients()) and method "
                 f"'scan' or 'chunked'; got method={method!r}"
                 f"{'' if has_form else ' and an algorithm without a bilinear form'}; use "
@@ -304,20 +306,14 @@ def run(algorithm, p, b, theta0, options: Options, C=None) -> DualQuaternion:
     when the algorithm is a pytree of arrays.
     """
     path = resolve_path(options, C is not None)
-    try:
-        if path == "blocked":
-            return _blocked_jit(C, p, b, theta0, _Form(algorithm.k, algorithm.history), options)
-        leaves = jax.tree_util.tree_leaves(algorithm)
-        arrays = all(isinstance(x, (jax.Array, np.ndarray)) for x in leaves)
-        return (_core_jit if arrays else _core)(algorithm, p, b, theta0, options)
-    except TypeError as e:
-        if isinstance(options.adjoint, BlockedAdjoint) and "custom_vjp" in str(e):
-            raise TypeError(
-                "adjoint=dqnav.BlockedAdjoint() supports reverse mode only (jax.grad, jax.vjp, "
-                "jax.jacrev, and jax.hessian over them); forward mode (jax.jvp, jax.jacfwd, "
-                "jax.linearize) needs the default adjoint=dqnav.RecursiveCheckpointAdjoint()"
-            ) from e
-        raise
+    options = dataclasses.replace(
+        options, adjoint=resolve_adjoint(options.adjoint, path == "blocked")
+    )
+    if path == "blocked":
+        return _blocked_jit(C, p, b, theta0, _Form(algorithm.k, algorithm.history), options)
+    leaves = jax.tree_util.tree_leaves(algorithm)
+    arrays = all(isinstance(x, (jax.Array, np.ndarray)) for x in leaves)
+    return (_core_jit if arrays else _core)(algorithm, p, b, theta0, options)
 
 
 @dataclasses.dataclass(frozen=True)

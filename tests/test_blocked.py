@@ -267,7 +267,9 @@ def test_blocked_gradient_memory_is_bounded():
     assert blocked < 0.5 * two_stage
 
 
-def test_forward_mode_on_the_default_blocked_adjoint_refuses_it():
+def test_forward_mode_on_every_adjoint_of_the_blocked_kernel():
+    """jax.jvp wrt p: BlockedAdjoint (the default) and RecursiveCheckpointAdjoint agree with
+    each other and with central differences."""
     alg = ALGORITHMS[0]
     p, b = _increments(alg, (), 6)
     tangent = jnp.ones_like(p)
@@ -275,11 +277,13 @@ def test_forward_mode_on_the_default_blocked_adjoint_refuses_it():
     def f(p_, **kw):
         return dqnav.integrate(alg, p_, b, **kw).theta.dual
 
-    with pytest.raises(TypeError, match="BlockedAdjoint.*reverse mode only"):
-        jax.jvp(lambda p_: f(p_, adjoint=dqnav.BlockedAdjoint()), (p,), (tangent,))
-    _, t = jax.jvp(f, (p,), (tangent,))  # the default: forward mode works
+    _, t = jax.jvp(f, (p,), (tangent,))  # the default
+    for adjoint in (dqnav.BlockedAdjoint(), dqnav.RecursiveCheckpointAdjoint()):
+        _, t_a = jax.jvp(lambda p_, a=adjoint: f(p_, adjoint=a), (p,), (tangent,))
+        np.testing.assert_allclose(np.asarray(t_a), np.asarray(t), rtol=1e-12, atol=1e-15)
     eps = 1e-6
     fd = (f(p + eps * tangent) - f(p - eps * tangent)) / (2 * eps)
+    assert float(jnp.abs(t).max()) > 1e-3
     np.testing.assert_allclose(np.asarray(t), np.asarray(fd), rtol=1e-6, atol=1e-9)
 
 

@@ -2,7 +2,8 @@
 
 Losses of the trajectory are differentiated wrt the coefficients C, the increments p and b and
 θ₀ (through its attitude and velocity, so that every perturbed θ₀ stays a unit biquaternion),
-on every method, both ``states``, the default adjoint and ``BlockedAdjoint``; the modes are
+on every method, both ``states``, both adjoints (``BlockedAdjoint``, the default on the blocked
+kernel, and ``RecursiveCheckpointAdjoint``); the modes are
 checked against each other and against central finite differences (float64). Reverse-mode
 memory is checked on the residuals ``jax.vjp`` keeps, not by timing. vmap over a batch of
 coefficient matrices runs many algorithms in one call.
@@ -11,6 +12,7 @@ coefficient matrices runs many algorithms in one call.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -91,8 +93,9 @@ def _check_modes(loss, args, ds, grads_too=()):
 )
 def test_grad_jvp_linearize_and_finite_differences(method, states):
     args = _data()
-    blocked = () if method == "associative" else (_loss(method, states, dqnav.BlockedAdjoint()),)
-    g = _check_modes(_loss(method, states), args, _directions(args), blocked)
+    other = dqnav.RecursiveCheckpointAdjoint()  # the default is BlockedAdjoint, but associative
+    others = () if method == "associative" else (_loss(method, states, other),)
+    g = _check_modes(_loss(method, states), args, _directions(args), others)
     # Only the strict upper triangle of C is read: its gradient has nothing below it.
     assert np.all(np.asarray(g[0])[np.tril_indices(3)] == 0)
 
@@ -200,11 +203,11 @@ def _residual_bytes(f, *args):
 
 @pytest.mark.parametrize("states", ["final", "all"])
 def test_reverse_mode_memory_is_bounded(states):
-    """The default adjoint keeps θ every ``checkpoint_every`` steps, not every state.
+    """Reverse mode keeps θ at block starts (or checkpoints), not every step's intermediates.
 
-    Residuals beyond the increments (p, b and one transposed copy of each, 4 × p) are θ and
-    the past row at each block start: (N / K) · B · (8 + 6 h) numbers; all states would be
-    N · B · 8, 16 × more for the default K = 16.
+    BlockedAdjoint (the default): θ at each of the N / 16 block starts, (N / 16) · B · 8
+    numbers, or the returned states; RecursiveCheckpointAdjoint: θ and the past row every K
+    steps, (N / K) · B · (8 + 6 h). All states of the two-stage chain would be N · B · 8.
     """
     alg = dqnav.lebedev(2, 1, 0, 2, 1)  # no history
     B, steps = 4, 4096
@@ -213,49 +216,59 @@ def test_reverse_mode_memory_is_bounded(states):
     b = jnp.asarray(rng.normal(size=(B, 2 * steps, 3)))
 
     def f(adjoint, path="auto"):
+        kw = {} if adjoint is None else dict(adjoint=adjoint)
         return lambda C: (
-            integrate_variant(
-                dqnav.bilinear(2, C), p, b, states=states, adjoint=adjoint, path=path
-            ).dual
+            integrate_variant(dqnav.bilinear(2, C), p, b, states=states, path=path, **kw).dual
         )
 
     per_state = B * 8 * p.dtype.itemsize
-    inputs = 4 * p.nbytes
-    default = _residual_bytes(f(dqnav.RecursiveCheckpointAdjoint()), alg.C) - inputs
-    every64 = _residual_bytes(f(dqnav.RecursiveCheckpointAdjoint(64)), alg.C) - inputs
-    assert 0 < default <= 1.1 * (steps // 16) * per_state + 4096
-    assert 0 < every64 <= 1.1 * (steps // 64) * per_state + 4096  # checkpoint_every is used
+    # The default (BlockedAdjoint) keeps p, b and θ at each block start (final) or the states
+    # it returns (all), nothing more: no transposed copies, no per-step intermediates.
+    outputs = (steps + 1) * per_state if states == "all" else 0
+    default = _residual_bytes(f(None), alg.C) - 2 * p.nbytes
+    assert 0 < default <= outputs + 1.1 * (steps // 16) * per_state + 4096
     hand = _residual_bytes(f(dqnav.BlockedAdjoint()), alg.C) - 2 * p.nbytes
-    outputs = (steps + 1) * per_state if states == "all" else 0  # it reads the states there
-    assert 0 < hand <= outputs + 1.1 * (steps // 16) * per_state + 4096
+    assert hand == default
+    # RecursiveCheckpointAdjoint: θ and the past row every checkpoint_every steps, beyond the
+    # increments (p, b and one transposed copy of each, 4 × p).
+    inputs = 4 * p.nbytes
+    every16 = _residual_bytes(f(dqnav.RecursiveCheckpointAdjoint()), alg.C) - inputs
+    every64 = _residual_bytes(f(dqnav.RecursiveCheckpointAdjoint(64)), alg.C) - inputs
+    assert 0 < every16 <= 1.1 * (steps // 16) * per_state + 4096
+    assert 0 < every64 <= 1.1 * (steps // 64) * per_state + 4096  # checkpoint_every is used
     # Storing every state (the two-stage path's chain, checkpoint_every=None) is what is avoided.
     unbounded = _residual_bytes(f(dqnav.RecursiveCheckpointAdjoint(), "two_stage"), alg.C)
     assert unbounded - 2 * p.nbytes > steps * per_state
 
 
 @pytest.mark.slow
-def test_blocked_adjoint_refuses_forward_mode_with_a_clear_message():
+def test_blocked_adjoint_forward_and_higher_modes_equal_the_checkpointed_ones():
+    """BlockedAdjoint's forward mode, reverse over forward and forward over reverse (hessian)
+    against RecursiveCheckpointAdjoint's (JAX's autodiff of the plain chain throughout)."""
     C, p, b, _, _ = _data(seed=10, steps=5)
 
-    def f(C_):
+    def f(C_, adjoint):
         alg = dqnav.bilinear(K, C_, H)
-        return dqnav.integrate(alg, p, b, adjoint=dqnav.BlockedAdjoint()).theta.dual
+        return dqnav.integrate(alg, p, b, adjoint=adjoint).theta.dual
 
-    for transform in (lambda: jax.jvp(f, (C,), (C,)), lambda: jax.jacfwd(f)(C)):
-        with pytest.raises(TypeError, match="BlockedAdjoint.*reverse mode only"):
-            transform()
-    g = jax.grad(lambda C_: jnp.sum(f(C_) ** 2))(C)  # reverse mode works
-    assert np.all(np.isfinite(np.asarray(g)))
-
-    # Forward over reverse (jax.hessian) differentiates the hand adjoint itself: it works.
     def loss(C_, adjoint):
-        alg = dqnav.bilinear(K, C_, H)
-        return jnp.sum(jnp.sin(dqnav.integrate(alg, p, b, adjoint=adjoint).theta.dual))
+        return jnp.sum(jnp.sin(f(C_, adjoint)))
 
-    hb = jax.jit(jax.hessian(lambda C_: loss(C_, dqnav.BlockedAdjoint())))(C)
-    hd = jax.jit(jax.hessian(lambda C_: loss(C_, dqnav.RecursiveCheckpointAdjoint())))(C)
-    assert float(jnp.abs(hd).max()) > 1e-3
-    np.testing.assert_allclose(np.asarray(hb), np.asarray(hd), rtol=0, atol=1e-11)
+    @functools.partial(jax.jit, static_argnums=1)
+    def modes(C, adjoint):
+        return (
+            jax.jvp(lambda C_: f(C_, adjoint), (C,), (C,))[1],
+            jax.jacfwd(lambda C_: f(C_, adjoint))(C),
+            jax.hessian(lambda C_: loss(C_, adjoint))(C),
+            jax.jacrev(jax.jacfwd(lambda C_: loss(C_, adjoint)))(C),
+        )
+
+    blocked = modes(C, dqnav.BlockedAdjoint())
+    checkpointed = modes(C, dqnav.RecursiveCheckpointAdjoint())
+    names = ("jvp", "jacfwd", "hessian", "rev-fwd")
+    for name, u, w in zip(names, blocked, checkpointed, strict=True):
+        assert float(jnp.abs(w).max()) > 1e-3, name
+        np.testing.assert_allclose(np.asarray(u), np.asarray(w), rtol=0, atol=1e-11, err_msg=name)
     with pytest.raises(ValueError, match="BlockedAdjoint"):
         dqnav.integrate(
             dqnav.bilinear(K, C, H), p, b, method="associative", adjoint=dqnav.BlockedAdjoint()

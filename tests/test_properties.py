@@ -134,7 +134,7 @@ def valid_cases(draw):
         states=draw(st.sampled_from(["all", "final"])),
         renormalize=draw(st.booleans()),
         generic=draw(st.booleans()),
-        blocked_adjoint=draw(st.booleans()),  # where it applies: bilinear, scan or chunked
+        other_adjoint=draw(st.booleans()),  # RecursiveCheckpointAdjoint on the blocked path
         theta0=draw(st.booleans()),
         seed=seed,
         scale=scale,
@@ -169,8 +169,8 @@ def _run(case, C, p, b, theta0):
     kwargs = dict(method=case["method"], states=case["states"], renormalize=case["renormalize"])
     if case["chunk"] is not None:
         kwargs["chunk"] = case["chunk"]
-    if case["blocked_adjoint"] and not case["generic"] and case["method"] != "associative":
-        kwargs["adjoint"] = dqnav.BlockedAdjoint()
+    if case["other_adjoint"] and not case["generic"] and case["method"] != "associative":
+        kwargs["adjoint"] = dqnav.RecursiveCheckpointAdjoint()  # the default is BlockedAdjoint
     return dqnav.integrate(alg, jnp.asarray(p), jnp.asarray(b), theta0, **kwargs)
 
 
@@ -189,7 +189,7 @@ def _case(**kw):
         theta0=False,
         seed=1,
         scale=0.3,
-        blocked_adjoint=False,
+        other_adjoint=False,
     )
     return {**base, **kw}
 

@@ -1,7 +1,10 @@
 """How :func:`dqnav.integrate` forms derivatives: strategy objects, as diffrax's ``adjoint=``.
 
-Both objects give the same derivatives to rounding; they differ in which modes they support,
-how much memory reverse mode takes and how fast it runs (``docs/performance.md``).
+Both objects give every differentiation mode and the same derivatives to rounding; they
+differ in the paths they apply to, how much memory reverse mode takes and how fast it runs
+(``docs/performance.md``). ``adjoint=None`` (the default of :func:`dqnav.integrate`) takes
+:class:`BlockedAdjoint` where the blocked kernel runs, :class:`RecursiveCheckpointAdjoint`
+elsewhere.
 """
 
 from __future__ import annotations
@@ -10,22 +13,26 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["RecursiveCheckpointAdjoint", "BlockedAdjoint", "DEFAULT_ADJOINT", "check_adjoint"]
+__all__ = ["RecursiveCheckpointAdjoint", "BlockedAdjoint", "resolve_adjoint", "check_adjoint"]
 
 
 @dataclasses.dataclass(frozen=True)
 class RecursiveCheckpointAdjoint:
-    """Derivatives by JAX's autodiff of a checkpointed chain: every mode (the default).
+    """Derivatives by JAX's autodiff of a checkpointed chain: every mode, every path.
 
-    ``jax.grad``, ``jax.vjp``, ``jax.jacrev`` (reverse), ``jax.jvp``, ``jax.jacfwd``,
-    ``jax.linearize`` (forward) and their compositions (``jax.hessian``) all work.
+    The default where the blocked kernel does not run (an algorithm without a bilinear form,
+    or ``method="associative"``). ``jax.grad``, ``jax.vjp``, ``jax.jacrev`` (reverse),
+    ``jax.jvp``, ``jax.jacfwd``, ``jax.linearize`` (forward) and their compositions
+    (``jax.hessian``) all work.
 
-    For an algorithm with a bilinear form (the blocked kernel) the value is the fast kernel's,
-    bit for bit, and the derivative is the forward-mode derivative of the same chain computed
-    block by block with a ``jax.checkpoint`` every ``checkpoint_every`` steps; reverse mode is
-    JAX's transpose of it, storing θ every ``checkpoint_every`` steps and recomputing one such
-    block at a time: memory about (N / checkpoint_every) · batch · 8 numbers plus one block's
-    intermediates, whatever ``states``. Default: every 16 steps (the kernel's block).
+    For an algorithm with a bilinear form (the blocked kernel; chosen explicitly, since
+    :class:`BlockedAdjoint` is the default there and faster in reverse mode) the value is
+    the fast kernel's, bit for bit, and the derivative is the forward-mode derivative of the
+    same chain computed block by block with a ``jax.checkpoint`` every ``checkpoint_every``
+    steps; reverse mode is JAX's transpose of it, storing θ every ``checkpoint_every`` steps
+    and recomputing one such block at a time: memory about (N / checkpoint_every) · batch · 8
+    numbers plus one block's intermediates, whatever ``states``. Default: every 16 steps
+    (the kernel's block).
 
     For any other algorithm (the two-stage path: all factors ϑ first, then the chain) the
     factors are recomputed from p and b in the backward pass; ``checkpoint_every=None`` stores
@@ -54,33 +61,40 @@ class RecursiveCheckpointAdjoint:
 
 @dataclasses.dataclass(frozen=True)
 class BlockedAdjoint:
-    """The blocked kernel's hand-assembled reverse mode: the fastest gradient, reverse only.
+    """The blocked kernel's hand-assembled adjoint: the fastest gradient, and every mode.
 
-    A ``custom_vjp`` runs the batch tiles and, in each, the blocks in reverse: it pulls the
+    The default wherever the blocked kernel runs (an algorithm with a bilinear form,
+    ``method`` "scan" or "chunked"). Reverse mode (``jax.grad``, ``jax.vjp``,
+    ``jax.jacrev``) runs the batch tiles and, in each, the blocks in reverse: it pulls the
     states' cotangents back through the renormalisation, runs the linear reverse recurrence
     of the chain (one product per step) and pulls the result through the ``jax.vjp`` of each
     block's factor map (to the coefficients, p and b). Memory is bounded without
     checkpointing: the states are read from the output (``states="all"``) or recomputed from
-    θ at every block start (``states="final"``).
-
-    Reverse mode (``jax.grad``, ``jax.vjp``, ``jax.jacrev``) and forward-over-reverse
-    (``jax.hessian``, which differentiates the adjoint itself) work; forward mode of the
-    integration (``jax.jvp``, ``jax.jacfwd``, ``jax.linearize``) is refused with a TypeError
-    where dqnav sees it (the increments, θ₀ or the coefficients carry forward-mode tangents
-    when ``integrate`` is called); under an outer ``jit`` JAX raises its own "can't apply
-    forward-mode autodiff (jvp) to a custom_vjp function". Needs an algorithm with a bilinear form
-    (``bilinear_coefficients``) and ``method="scan"`` or ``"chunked"``.
+    θ at every block start (``states="final"``: (N / 16) · batch · 8 numbers). Forward mode
+    (``jax.jvp``, ``jax.jacfwd``, ``jax.linearize``) is the forward-mode derivative of the
+    same chain, block by block; the two maps are declared as each other's transpose (a
+    ``jax.lax.custom_linear_solve``), so their compositions (``jax.hessian``, reverse over
+    forward) are exact. Needs an algorithm with a bilinear form (``bilinear_coefficients``)
+    and ``method="scan"`` or ``"chunked"``.
     """
 
 
-DEFAULT_ADJOINT = RecursiveCheckpointAdjoint()
+def resolve_adjoint(adjoint, blocked: bool):
+    """The adjoint object a call uses: ``adjoint`` itself, or for None the default of its path.
+
+    Default: :class:`BlockedAdjoint` on the blocked kernel (``blocked``), else
+    :class:`RecursiveCheckpointAdjoint` () (the two-stage and reference paths).
+    """
+    if adjoint is not None:
+        return adjoint
+    return BlockedAdjoint() if blocked else RecursiveCheckpointAdjoint()
 
 
 def check_adjoint(adjoint):
-    """The adjoint object itself, or a TypeError naming what is accepted."""
-    if isinstance(adjoint, (RecursiveCheckpointAdjoint, BlockedAdjoint)):
+    """The adjoint object itself (or None: the default), or a TypeError naming what is accepted."""
+    if adjoint is None or isinstance(adjoint, (RecursiveCheckpointAdjoint, BlockedAdjoint)):
         return adjoint
     raise TypeError(
-        "adjoint must be dqnav.RecursiveCheckpointAdjoint(checkpoint_every=...) or "
-        f"dqnav.BlockedAdjoint(), got {adjoint!r}"
+        "adjoint must be dqnav.BlockedAdjoint(), dqnav.RecursiveCheckpointAdjoint("
+        f"checkpoint_every=...) or None (the default), got {adjoint!r}"
     )

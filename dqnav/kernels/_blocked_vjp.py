@@ -1,4 +1,4 @@
-"""The hand-assembled reverse mode of the blocked kernel (``dqnav.BlockedAdjoint``).
+"""The blocked kernel with its hand-assembled adjoint, in every mode (``dqnav.BlockedAdjoint``).
 
 The chain θ_i = N(θ_{i−1} ∘ ϑ_i) (2.8)–(2.9), N the renormalisation, is run backwards block by
 block and tile by tile, as the forward pass runs it: see :func:`_blocked_bwd`.
@@ -10,51 +10,39 @@ import functools
 
 import jax
 import jax.numpy as jnp
+from jax.custom_derivatives import SymbolicZero
 
-from ._blocked import blocked_forward
+from ._blocked import blocked_forward, blocked_plain
 from ._components import IDENTITY, conj8, dqmul, materialize, normalize, swap
 from ._tiles import TILE, Blocks
 
 __all__ = ["blocked_bilinear"]
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(4, 5, 6, 7, 8, 9))
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4, 5, 6, 7, 8, 9))
 def blocked_bilinear(C, p, b, theta0, k, h, renormalize, block, final, tile=TILE):
-    """The blocked kernel with a hand-assembled reverse mode (``dqnav.BlockedAdjoint``).
+    """The blocked kernel with its hand-assembled reverse mode (``dqnav.BlockedAdjoint``).
 
-    The value is that of :func:`dqnav.kernels.blocked_forward`, bit for bit:
-    The batch (flattened) is cut into tiles of at most ``tile`` trajectories, all of one size,
-    run one after another (a block's working set then stays in a core's L2); the last tile
-    starts at B − size and may overlap the one before (see ``_tiles.tiling``). For each tile one
-    ``lax.scan`` runs over blocks of ``block`` steps (after one short block of N mod ``block``
-    steps, if any); each iteration reads the ``block k + history`` increment rows of the tile's
-    trajectories with one dynamic slice of the user's (..., n, 3) arrays, transposes that small
-    slab to put the batch axis last (for windows of ≥ ``STAGE_FROM`` rows into staging
-    buffers carried from block to block, see ``_tiles.Blocks.buffers``), computes Φ, its
-    transference and ϑ = exp_dual(Φ) vectorised over (block, tile), runs the chain
-    θ_i = θ_{i−1} ∘ ϑ_i over the block's steps, and writes the block's states (stacked
-    components last) with one swap of axes and a dynamic update into the one (..., N + 1, 4)
-    output of the whole batch. No array of N factors or states in
-    step-major order is ever formed, nothing large is transposed or copied, and the working set
-    of an iteration is a few hundred kB.
+    The value is that of :func:`dqnav.kernels.blocked_forward`, bit for bit: the batch cut
+    into tiles, one ``lax.scan`` per tile over blocks of ``block`` steps, each block's factors
+    Φ (2.2)/(2.6), transference (2.3) and ϑ = exp_dual(Φ) vectorised over (block, tile), the
+    chain (2.8)–(2.9) over the block's steps (compensated in runs of at least
+    ``_tiles.COMPENSATE_FROM`` steps), the states written into the one (..., N + 1, 4) output.
 
-    The factors by the same arithmetic as the two-stage path (:func:`step_factors8`); the chain
-    that of :func:`chain_scan`, compensated in runs of at least ``_tiles.COMPENSATE_FROM``
-    steps (θ carried with its rounding residual: long runs stay at the rounding floor of the
-    factors), so the two agree to rounding.
+    Every differentiation mode (see :func:`_tangent`): the derivative is a ``custom_jvp``
+    whose tangent map J is declared with its transpose, so that
 
-    Reverse mode is a hand-built adjoint, blocked and tiled the same way (a ``custom_vjp``; see
-    :func:`_blocked_bwd`). With all states returned, the backward pass reads the states
-    before each step from the output itself; with ``final``, the forward pass keeps θ at the
-    block starts only (memory (N / block) × batch × 8) and the backward pass recomputes each
-    block's states from its start. It runs over the blocks in reverse, recomputes each
-    block's factors, pulls the states' cotangents back through the renormalisation
-    (vectorised over the block), runs the linear reverse recurrence of the chain (one
-    product per step), and pulls the result through the ``jax.vjp`` of the block's factor
-    map (to C, p and b). Gradients agree with autodiff of the two-stage path to rounding
-    (tests: 1e-12 relative, also off the unit manifold and without renormalisation). Forward
-    mode (``jax.jvp``, ``jax.jacfwd``, ``jax.hessian``) is not defined for a ``custom_vjp``:
-    :func:`blocked_bilinear_checkpointed` (the default) supports every mode.
+    - forward mode (``jax.jvp``, ``jax.jacfwd``, ``jax.linearize``) computes J·t as the
+      forward-mode derivative of :func:`dqnav.kernels.blocked_plain` (the same function, its
+      plain chain agreeing with the compensated one to rounding), checkpointed by block;
+    - reverse mode (``jax.grad``, ``jax.vjp``, ``jax.jacrev``) computes Jᵀ·c by the
+      hand-assembled adjoint :func:`_blocked_bwd`, blocked and tiled like the forward pass:
+      with all states returned it reads the states before each step from the output; with
+      ``final`` the forward pass keeps θ at the block starts only (memory
+      (N / block) × batch × 8) and the backward pass recomputes each block from its start;
+    - higher derivatives (``jax.hessian``, reverse over forward, reverse over reverse)
+      differentiate these two maps, exactly (implicit differentiation of a consistent
+      linear system: nothing is dropped).
 
     C: the bilinear form (strict upper triangle, (W, W)); p, b: (..., h + N k, 3); theta0:
     8-tuple of (...) arrays; ``k`` onwards static. Returns (real, dual) of shape
@@ -63,15 +51,94 @@ def blocked_bilinear(C, p, b, theta0, k, h, renormalize, block, final, tile=TILE
     return blocked_forward(C, p, b, theta0, k, h, renormalize, block, final, tile)
 
 
-def _blocked_fwd(C, p, b, theta0, k, h, renormalize, block, final, tile):
-    if final:  # keep θ at the block starts; the backward pass recomputes the states
+def _forward_saving(C, p, b, theta0, k, h, renormalize, block, final, tile):
+    """The value and what the adjoint reads: the states (all) or θ at the block starts."""
+    if final:
         result, starts = blocked_forward(
             C, p, b, theta0, k, h, renormalize, block, True, tile, True
         )
-        return result, (C, p, b, (starts, result, theta0))
+        return result, (starts, result, theta0)
     result = blocked_forward(C, p, b, theta0, k, h, renormalize, block, False, tile)
-    # The states are the output: nothing to recompute.
-    return result, (C, p, b, (result, None, theta0))
+    return result, (result, None, theta0)  # the states are the output: nothing to recompute
+
+
+def _is_zero(t):
+    return isinstance(t, SymbolicZero)
+
+
+@functools.partial(blocked_bilinear.defjvp, symbolic_zeros=True)
+def _blocked_jvp(k, h, renormalize, block, final, tile, primals, tangents):
+    C, p, b, theta0 = primals
+    out, saved = _forward_saving(C, p, b, theta0, k, h, renormalize, block, final, tile)
+    return out, _tangent(primals, tangents, out, saved, (k, h, renormalize, block, final, tile))
+
+
+def _tangent(primals, tangents, out, saved, static):
+    """J·t, with J's transpose the hand adjoint, as x = A⁻¹(t, 0) of a linear system.
+
+    ``jax.lax.custom_linear_solve`` is JAX's public way to give a linear map its own
+    transpose. The unknown x = (u, v) solves A x = (t, 0) with A(u, v) = (u, v − J u), so
+    x = (t, J t): v is the tangent. A⁻¹(u, v) = (u, v + J u) (forward mode: J by the
+    forward-mode derivative of the plain kernel), A⁻ᵀ(c, d) = (c + Jᵀ d, d) (reverse mode:
+    Jᵀ by :func:`_blocked_bwd`). A is genuine and depends on the primals through J, so JAX's
+    implicit differentiation of the solve gives exact higher derivatives. Only the tangents
+    that are not symbolic zeros enter u (JAX's transpose rule wants every part of the
+    right-hand side linear), and the factor ``one`` (exactly 1, depending on every primal)
+    keeps the derivatives of A's identity blocks wrt the primals from being symbolic zeros
+    in reverse-over-forward and reverse-over-reverse.
+    """
+    k, h, renormalize, block, final, tile = static
+    flat_t, tdef = jax.tree_util.tree_flatten(tangents, is_leaf=_is_zero)
+    flat_p = jax.tree_util.tree_leaves(primals)
+    live = [i for i, t in enumerate(flat_t) if not _is_zero(t)]
+    if not live:
+        return jax.tree_util.tree_map(jnp.zeros_like, out)
+    dtype = primals[1].dtype
+
+    def full(u):  # every primal's tangent, zeros where none was given
+        ts = [jnp.zeros_like(x) for x in flat_p]
+        for i, x in zip(live, u, strict=True):
+            ts[i] = x
+        return jax.tree_util.tree_unflatten(tdef, ts)
+
+    @jax.checkpoint  # whatever transposes it (A's transpose) keeps the primals, nothing more
+    def tangent_map(primals, u):
+        plain = functools.partial(
+            blocked_plain, k=k, h=h, renormalize=renormalize, block=block, final=final
+        )
+        return jax.jvp(plain, primals, full(u))[1]
+
+    def jvp(u):
+        return tangent_map(primals, u)
+
+    def vjp(c):
+        g = _blocked_bwd(k, h, renormalize, block, final, tile, (*primals[:3], saved), c)
+        g = jax.tree_util.tree_leaves(g)
+        return tuple(g[i] for i in live)
+
+    add = functools.partial(jax.tree_util.tree_map, jnp.add)
+    firsts = (jnp.ravel(x)[0].astype(dtype) for x in flat_p if x.size)  # C may be wider
+    one = 1 + 0 * sum(firsts, jnp.zeros((), dtype))
+
+    def scaled(t):
+        return jax.tree_util.tree_map(lambda y: y * one.astype(y.dtype), t)
+
+    def matvec(x):
+        u, v = x
+        return scaled(u), jax.tree_util.tree_map(jnp.subtract, scaled(v), jvp(u))
+
+    def solve(_, x):
+        u, v = x
+        return u, add(v, jvp(u))
+
+    def transpose_solve(_, x):
+        u, v = x
+        return add(u, vjp(v)), v
+
+    u = tuple(flat_t[i] for i in live)
+    anchor = 0 * jnp.sum(u[0]).astype(dtype)  # v's start, 0, made linear in the tangents too
+    v = jax.tree_util.tree_map(lambda o: jnp.broadcast_to(anchor.astype(o.dtype), o.shape), out)
+    return jax.lax.custom_linear_solve(matvec, (u, v), solve, transpose_solve)[1]
 
 
 def _right_adjoint(f, lam):
@@ -227,6 +294,3 @@ def _blocked_bwd(k, h, renormalize, block, final, tile, res, ct):
         gth = tuple(u + gout[j // 4][:, 0, j % 4] for j, u in enumerate(gth))
     gt0 = tuple(u.reshape(g.S) for u in gth)
     return galg, gp.reshape(p.shape), gb.reshape(b.shape), gt0
-
-
-blocked_bilinear.defvjp(_blocked_fwd, _blocked_bwd)

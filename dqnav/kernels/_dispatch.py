@@ -14,7 +14,7 @@ import dataclasses
 import jax.numpy as jnp
 
 from .._dual_quaternion import DualQuaternion
-from ._adjoints import DEFAULT_ADJOINT, BlockedAdjoint, RecursiveCheckpointAdjoint
+from ._adjoints import BlockedAdjoint, RecursiveCheckpointAdjoint, resolve_adjoint
 from ._blocked import blocked_bilinear_checkpointed
 from ._blocked_vjp import blocked_bilinear
 from ._chains import chain_associative, chain_chunked, chain_scan, step_factors8
@@ -32,7 +32,7 @@ class Options:
     method: str = "scan"
     final: bool = False
     renormalize: bool = True
-    adjoint: RecursiveCheckpointAdjoint | BlockedAdjoint = DEFAULT_ADJOINT
+    adjoint: RecursiveCheckpointAdjoint | BlockedAdjoint | None = None  # None: the path's default
     chunk: int | None = None
     path: str = "auto"
     block: int = 16
@@ -65,7 +65,7 @@ def _full(t0, states) -> DualQuaternion:
 
 def _blocked_kernel(options: Options):
     """kernel(C, p, b, theta0, k, h, renormalize, block, final) for the adjoint chosen."""
-    adjoint = options.adjoint
+    adjoint = resolve_adjoint(options.adjoint, True)
     if isinstance(adjoint, BlockedAdjoint):
         return blocked_bilinear
     K = adjoint.checkpoint_every
@@ -118,5 +118,5 @@ def run_kernel(algorithm, C, p, b, theta0: DualQuaternion, options: Options) -> 
 
 
 def _checkpoint_every(options: Options):
-    adjoint = options.adjoint
+    adjoint = resolve_adjoint(options.adjoint, False)
     return adjoint.checkpoint_every if isinstance(adjoint, RecursiveCheckpointAdjoint) else None

@@ -8,7 +8,7 @@ import numpy as np
 
 from .._algorithm import bilinear_form
 from .._dual_quaternion import DualQuaternion
-from ._adjoints import DEFAULT_ADJOINT, BlockedAdjoint, RecursiveCheckpointAdjoint
+from ._adjoints import BlockedAdjoint, RecursiveCheckpointAdjoint
 from ._dispatch import Options, run_kernel
 
 __all__ = ["integrate_variant"]
@@ -28,7 +28,7 @@ def integrate_variant(
     method: str = "scan",
     states: str = "all",
     renormalize: bool = True,
-    adjoint: RecursiveCheckpointAdjoint | BlockedAdjoint = DEFAULT_ADJOINT,
+    adjoint: RecursiveCheckpointAdjoint | BlockedAdjoint | None = None,
     chunk: int | None = None,
 ) -> DualQuaternion:
     """The states of :func:`dqnav.integrate` by a chosen implementation (for benchmarks).
