@@ -12,9 +12,10 @@ Rows (ratios = pyins time / dqnav time, measured in this one run; > 1 means dqna
    extrapolated);
 3. the gradient of a batch loss (mean squared final position error wrt the accelerometer
    and gyro biases) against the forward batch: throughput ratio gradient / forward, once
-   with ``navigate``'s default adjoint (dqnav.integrate's RecursiveCheckpointAdjoint: every
-   mode) and once with ``adjoint=dqnav.BlockedAdjoint()`` (reverse mode only, the faster
-   reverse pass); each gradient is timed alternately with the forward batch so that both
+   with ``navigate``'s default adjoint (dqnav.integrate's default on the blocked kernel,
+   ``BlockedAdjoint``: the hand-assembled reverse pass, every mode) and once with
+   ``adjoint=dqnav.RecursiveCheckpointAdjoint()`` (JAX's transpose of a checkpointed chain);
+   each gradient is timed alternately with the forward batch so that both
    see the same load.
 
     python experiments/benchmark_nav.py            # the full run
@@ -179,7 +180,10 @@ def main(argv=None):
     #    each gradient timed alternately with the forward (the same load for both).
     for label, options in (
         ("default adjoint", {}),
-        ("adjoint=dqnav.BlockedAdjoint()", {"adjoint": dqnav.BlockedAdjoint()}),
+        (
+            "adjoint=dqnav.RecursiveCheckpointAdjoint()",
+            {"adjoint": dqnav.RecursiveCheckpointAdjoint()},
+        ),
     ):
 
         def loss(gb, ab, n_g, n_a, options=options):
