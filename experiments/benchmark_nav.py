@@ -213,8 +213,8 @@ def main(argv=None):
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     env = (
         f"jax {jax.__version__}, devices {jax.devices()}, cpu count {os.cpu_count()}; "
-        f"load average at the end (1, 5, 15 min): {load} (above the cpu count: the machine "
-        "was shared with other work while this ran)"
+        f"load average at the end (1, 5, 15 min): {load} (a load above the cpu "
+        "count would mean the machine was shared with other work while this ran)"
     )
     print(env)
     with open(RESULTS / f"{stem}.md", "a") as fh:

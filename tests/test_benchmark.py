@@ -51,7 +51,7 @@ def test_benchmark_smoke_run(tmp_path):
         ("one core", "integrate states='final'"),
         ("two cores", "integrate_sharded (2 devices), inputs on the mesh"),
         ("NumPy per-step loop", "NumPy per-step loop (vectorised over the batch)"),
-        ("gradient against forward", "grad wrt C, default adjoint"),
+        ("gradient against forward", "grad wrt C, default adjoint (BlockedAdjoint)"),
         ("one trajectory", "integrate method='chunked'"),
         ("inputs as the user holds them (eager calls)", "integrate, host (NumPy) arrays"),
         (

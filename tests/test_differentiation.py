@@ -242,33 +242,46 @@ def test_reverse_mode_memory_is_bounded(states):
 
 
 @pytest.mark.slow
-def test_blocked_adjoint_forward_and_higher_modes_equal_the_checkpointed_ones():
-    """BlockedAdjoint's forward mode, reverse over forward and forward over reverse (hessian)
-    against RecursiveCheckpointAdjoint's (JAX's autodiff of the plain chain throughout)."""
+def test_blocked_adjoint_forward_and_second_order_modes():
+    """BlockedAdjoint's forward mode (jvp, jacfwd) against RecursiveCheckpointAdjoint's (JAX's
+    autodiff of the plain chain); its Hessian-vector products by reverse over forward
+    (grad of a jvp) and forward over reverse (jvp of a grad) against central differences of
+    its gradient (``jax.hessian`` of it: test_jacfwd_jacrev_and_hessian)."""
     C, p, b, _, _ = _data(seed=10, steps=5)
+    d = jnp.triu(jnp.asarray(np.random.default_rng(11).normal(size=C.shape)), 1)
 
     def f(C_, adjoint):
         alg = dqnav.bilinear(K, C_, H)
         return dqnav.integrate(alg, p, b, adjoint=adjoint).theta.dual
 
-    def loss(C_, adjoint):
-        return jnp.sum(jnp.sin(f(C_, adjoint)))
-
     @functools.partial(jax.jit, static_argnums=1)
-    def modes(C, adjoint):
-        return (
-            jax.jvp(lambda C_: f(C_, adjoint), (C,), (C,))[1],
-            jax.jacfwd(lambda C_: f(C_, adjoint))(C),
-            jax.hessian(lambda C_: loss(C_, adjoint))(C),
-            jax.jacrev(jax.jacfwd(lambda C_: loss(C_, adjoint)))(C),
-        )
+    def first(C, adjoint):
+        one = functools.partial(f, adjoint=adjoint)
+        return jax.jvp(one, (C,), (d,))[1], jax.jacfwd(one)(C)
 
-    blocked = modes(C, dqnav.BlockedAdjoint())
-    checkpointed = modes(C, dqnav.RecursiveCheckpointAdjoint())
-    names = ("jvp", "jacfwd", "hessian", "rev-fwd")
-    for name, u, w in zip(names, blocked, checkpointed, strict=True):
+    for name, u, w in zip(
+        ("jvp", "jacfwd"),
+        first(C, dqnav.BlockedAdjoint()),
+        first(C, dqnav.RecursiveCheckpointAdjoint()),
+        strict=True,
+    ):
         assert float(jnp.abs(w).max()) > 1e-3, name
-        np.testing.assert_allclose(np.asarray(u), np.asarray(w), rtol=0, atol=1e-11, err_msg=name)
+        np.testing.assert_allclose(np.asarray(u), np.asarray(w), rtol=0, atol=1e-12, err_msg=name)
+
+    def loss(C_):
+        return jnp.sum(jnp.sin(f(C_, dqnav.BlockedAdjoint())))
+
+    @jax.jit
+    def second(C):
+        rev_fwd = jax.grad(lambda C_: jax.jvp(loss, (C_,), (d,))[1])(C)
+        fwd_rev = jax.jvp(jax.grad(loss), (C,), (d,))[1]
+        g = jax.grad(loss)
+        return rev_fwd, fwd_rev, (g(C + EPS * d) - g(C - EPS * d)) / (2 * EPS)
+
+    rev_fwd, fwd_rev, fd = second(C)
+    assert float(jnp.abs(fd).max()) > 1e-3
+    np.testing.assert_allclose(np.asarray(rev_fwd), np.asarray(fwd_rev), rtol=0, atol=1e-11)
+    np.testing.assert_allclose(np.asarray(rev_fwd), np.asarray(fd), rtol=0, atol=1e-7)
     with pytest.raises(ValueError, match="BlockedAdjoint"):
         dqnav.integrate(
             dqnav.bilinear(K, C, H), p, b, method="associative", adjoint=dqnav.BlockedAdjoint()

@@ -153,10 +153,9 @@ def test_gradient_fused_reference_and_checkpointing():
     def grads(C, p, b):
         return (
             jax.grad(_loss)(C, p, b, path="reference"),
-            jax.grad(_loss)(C, p, b),
+            jax.grad(_loss)(C, p, b),  # the default: BlockedAdjoint on the blocked kernel
             jax.grad(lambda C_: _loss(C_, p, b, adjoint=_ck(7)))(C),
             jax.grad(lambda C_: _loss(C_, p, b, method="chunked", chunk=8))(C),
-            jax.grad(lambda C_: _loss(C_, p, b, adjoint=dqnav.BlockedAdjoint()))(C),
             jax.grad(lambda C_: _loss(C_, p, b, path="two_stage", adjoint=_ck(7)))(C),
         )
 

@@ -28,7 +28,7 @@ __all__ = ["Context", "bench_batch", "bench_long", "SMOKE_SKIPS"]
 # Contenders a --smoke run leaves out: the same code of this script with another dqnav
 # variant (the suite tests the variants; the smoke run checks the script).
 SMOKE_SKIPS = {
-    "vmap", "two-stage", "one-scan", "one-scan final", "reference", "grad blocked",
+    "vmap", "two-stage", "one-scan", "one-scan final", "reference", "grad recursive",
     "grad checkpointed", "associative", "sharded final", "float32",
 }  # fmt: skip
 
@@ -224,7 +224,7 @@ def bench_batch(ctx: Context, name, alg, B, N, rng):
             ],
         )  # fmt: skip
     if B <= 1000:
-        _gradients(ctx, nb1, alg, default, (pj, bj), ["grad", "grad blocked"])
+        _gradients(ctx, nb1, alg, default, (pj, bj), ["grad", "grad recursive"])
 
 
 def _gradients(ctx, nb1, alg, forward_call, args, names):
@@ -268,4 +268,4 @@ def bench_long(ctx: Context, name, alg, rng):
         ],
     )  # fmt: skip
     if name == "k=2":
-        _gradients(ctx, nb1, alg, scan, (pj, bj), ["grad", "grad blocked", "grad checkpointed"])
+        _gradients(ctx, nb1, alg, scan, (pj, bj), ["grad", "grad recursive", "grad checkpointed"])

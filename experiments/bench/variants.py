@@ -66,8 +66,13 @@ FORWARD = {
     "chunked": _v("integrate method='chunked'", {"method": "chunked"}),
 }
 GRADIENT = {
-    "grad": _v("grad wrt C, default adjoint"),
-    "grad blocked": _v("grad wrt C, BlockedAdjoint (hand-assembled reverse)", adjoint="blocked"),
+    "grad": _v("grad wrt C, default adjoint (BlockedAdjoint)"),
+    # The default on the blocked kernel is BlockedAdjoint (the hand-assembled reverse pass);
+    # the alternative is JAX's transpose of the chain checkpointed at the kernel's block.
+    "grad recursive": _v(
+        "grad wrt C, RecursiveCheckpointAdjoint() (autodiff, every 16 steps)",
+        adjoint="checkpoint:16",
+    ),
     "grad checkpointed": _v(
         "grad wrt C, RecursiveCheckpointAdjoint(checkpoint_every=1000)", adjoint="checkpoint:1000"
     ),
