@@ -13,7 +13,8 @@ The public API (each name documented at its definition; the method in ``docs/the
   bilinear-form capability), ``Bilinear``, ``bilinear``, ``lebedev``, ``lebedev_xi``, ``mu``,
   ``uncompensated``; transference (2.3): ``transfer``;
 - the update (2.8)–(2.9): ``integrate`` → ``Trajectory``; derivative strategies
-  ``RecursiveCheckpointAdjoint`` (default) and ``BlockedAdjoint``; ``integrate_sharded``,
+  ``BlockedAdjoint`` (default on the blocked kernel) and ``RecursiveCheckpointAdjoint``
+  (default elsewhere), every differentiation mode either way; ``integrate_sharded``,
   ``batch_mesh`` (several devices); the kernels themselves in ``dqnav.kernels``;
 - value checks under ``jit``: ``checked``;
 - error formulas (2.5)/(2.7): ``taylor``; tuning and derivation: ``tune``; navigation on the

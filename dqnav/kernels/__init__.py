@@ -5,10 +5,10 @@ on eight component arrays: (2.2)/(2.6), exp_dual, products, renormalisation, the
 step of long runs), ``_windows`` (windows and rotation vectors of every step), ``_chains``
 (sequential, associative and chunked chains over precomputed factors: the two-stage path),
 ``_tiles`` (batch tiles and blocks), ``_blocked`` (the blocked kernel: fast forward,
-autodiff-ready variant, the default entry point), ``_blocked_vjp`` (its hand-assembled
-reverse mode), ``_chunked`` (the chunked method on the blocked kernel), ``_reference`` (the
-DualQuaternion reference path), ``_adjoints`` (the adjoint strategy objects), ``_dispatch``
-(picks a kernel), ``_variants``.
+autodiff-ready variant, ``RecursiveCheckpointAdjoint``'s entry point), ``_blocked_vjp``
+(``BlockedAdjoint``: its hand-assembled reverse mode, with forward mode), ``_chunked`` (the
+chunked method on the blocked kernel), ``_reference`` (the DualQuaternion reference path),
+``_adjoints`` (the adjoint strategy objects), ``_dispatch`` (picks a kernel), ``_variants``.
 
 Exported here, for benchmarks and experiments (implementation variants, not stable API: use
 :func:`dqnav.integrate`); all take the states as 8-tuples of component arrays unless said:
@@ -17,7 +17,8 @@ Exported here, for benchmarks and experiments (implementation variants, not stab
   renormalize, adjoint, chunk)``: the states of ``integrate`` (a DualQuaternion) by a chosen
   path: ``"auto"``, ``"blocked"``, ``"two_stage"``, ``"reference"``;
 - ``blocked_bilinear_checkpointed(C, p, b, theta0, k, h, renormalize, block, final, tile,
-  checkpoint_every)``: the blocked kernel with every differentiation mode (the default);
+  checkpoint_every)``: the blocked kernel differentiated by JAX's autodiff of the checkpointed
+  plain chain (``dqnav.RecursiveCheckpointAdjoint``);
 - ``blocked_bilinear(C, p, b, theta0, k, h, renormalize, block, final, tile)``: the blocked
   kernel with its hand-assembled reverse mode (``dqnav.BlockedAdjoint``);
 - ``blocked_forward``, ``blocked_plain``: the fast forward pass and the autodiff-ready one;

@@ -1,5 +1,5 @@
 """The blocked kernel for bilinear algorithms: its fast forward pass, a plain (autodiff-ready)
-variant, and the default differentiable entry point built from the two.
+variant, and ``RecursiveCheckpointAdjoint``'s entry point built from the two.
 
 Both compute the whole step — Φ (2.2)/(2.6), ϑ = exp_dual(Φ), θ_i = θ_{i−1} ∘ ϑ_i (2.8)–(2.9) —
 ``block`` steps at a time, the factors by the same arithmetic as the two-stage path
@@ -202,7 +202,7 @@ def _batch(p) -> int:
 def blocked_bilinear_checkpointed(
     C, p, b, theta0, k, h, renormalize, block, final, tile=TILE, checkpoint_every=None
 ):
-    """The blocked kernel with every differentiation mode (the default of ``dqnav.integrate``).
+    """The blocked kernel, every mode by JAX's autodiff (``RecursiveCheckpointAdjoint``).
 
     The value is that of the fast kernel (:func:`blocked_forward`, bit for bit). Its
     derivative (a ``custom_jvp``) is the forward-mode derivative of :func:`blocked_plain`, the

@@ -33,8 +33,8 @@ def chunked_bilinear(
 ):
     """One long run as many short ones: the blocked ``kernel`` over chunks, then a fix-up.
 
-    ``kernel``: :func:`blocked_bilinear_checkpointed` (default, every differentiation mode) or
-    :func:`blocked_bilinear` (hand-assembled reverse mode), called as
+    ``kernel``: :func:`blocked_bilinear_checkpointed` (``RecursiveCheckpointAdjoint``) or
+    :func:`blocked_bilinear` (``BlockedAdjoint``: hand-assembled reverse mode), called as
     ``kernel(C, p, b, theta0, k, h, renormalize, block, final)``.
 
     The first M = ⌊N / chunk⌋ · chunk steps of each trajectory are cut into chunks of
