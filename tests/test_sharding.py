@@ -67,6 +67,11 @@ SCRIPT = textwrap.dedent(
     g1 = jax.grad(loss)(alg.C, dqnav.integrate)
     g4 = jax.jit(jax.grad(loss), static_argnums=1)(alg.C, dqnav.integrate_sharded)
     assert float(jnp.abs(g1 - g4).max()) < 1e-10 * float(jnp.abs(g1).max())
+    # Forward mode through the sharded batch: jvp along d equals the gradient's projection.
+    d = jnp.triu(jnp.asarray(rng.normal(size=alg.C.shape)), 1)
+    t4 = jax.jit(lambda C: jax.jvp(lambda c: loss(c, dqnav.integrate_sharded), (C,), (d,))[1])
+    t4 = float(t4(alg.C))
+    assert abs(t4) > 1e-3 and abs(t4 - float(jnp.vdot(g1, d))) < 1e-10 * abs(t4), t4
 
     # A four-row window (the kernel stages each block's slabs in buffers it carries from
     # block to block, carries that shard_map must accept): sharded against one device
