@@ -95,21 +95,10 @@ def _tangent(primals, tangents, out, saved, static):
         return jax.tree_util.tree_map(jnp.zeros_like, out)
     dtype = primals[1].dtype
 
-    def full(u):  # every primal's tangent, zeros where none was given
-        ts = [jnp.zeros_like(x) for x in flat_p]
-        for i, x in zip(live, u, strict=True):
-            ts[i] = x
-        return jax.tree_util.tree_unflatten(tdef, ts)
-
-    @jax.checkpoint  # whatever transposes it (A's transpose) keeps the primals, nothing more
-    def tangent_map(primals, u):
-        plain = functools.partial(
-            blocked_plain, k=k, h=h, renormalize=renormalize, block=block, final=final
-        )
-        return jax.jvp(plain, primals, full(u))[1]
+    shapes = tuple((x.shape, x.dtype) for x in flat_p)
 
     def jvp(u):
-        return tangent_map(primals, u)
+        return _tangent_map(static[:5], tuple(live), shapes, tdef, primals, u)
 
     def vjp(c):
         g = _blocked_bwd(k, h, renormalize, block, final, tile, (*primals[:3], saved), c)
@@ -139,6 +128,25 @@ def _tangent(primals, tangents, out, saved, static):
     anchor = 0 * jnp.sum(u[0]).astype(dtype)  # v's start, 0, made linear in the tangents too
     v = jax.tree_util.tree_map(lambda o: jnp.broadcast_to(anchor.astype(o.dtype), o.shape), out)
     return jax.lax.custom_linear_solve(matvec, (u, v), solve, transpose_solve)[1]
+
+
+@functools.partial(jax.checkpoint, static_argnums=(0, 1, 2, 3))
+def _tangent_map(static, live, shapes, tdef, primals, u):
+    """J·u: the forward-mode derivative of :func:`blocked_plain` along the live tangents u.
+
+    A module-level checkpointed function of static arguments (no closure over traced
+    values), so that JAX traces it once per shape for the several maps of :func:`_tangent`
+    that call it; checkpointed, so whatever transposes it (A's transpose) keeps the primals
+    and nothing more.
+    """
+    k, h, renormalize, block, final = static
+    ts = [jnp.zeros(shape, dtype) for shape, dtype in shapes]  # zeros where none was given
+    for i, x in zip(live, u, strict=True):
+        ts[i] = x
+    plain = functools.partial(
+        blocked_plain, k=k, h=h, renormalize=renormalize, block=block, final=final
+    )
+    return jax.jvp(plain, primals, jax.tree_util.tree_unflatten(tdef, ts))[1]
 
 
 def _right_adjoint(f, lam):
