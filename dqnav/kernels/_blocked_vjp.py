@@ -94,7 +94,6 @@ def _tangent(primals, tangents, out, saved, static):
     if not live:
         return jax.tree_util.tree_map(jnp.zeros_like, out)
     dtype = primals[1].dtype
-
     shapes = tuple((x.shape, x.dtype) for x in flat_p)
 
     def jvp(u):

@@ -39,7 +39,7 @@ class Variant:
 
     ``options``: keyword arguments of :func:`dqnav.integrate` (public API), as sorted pairs.
     ``path``: an implementation path (None: what :func:`dqnav.integrate` runs). ``adjoint``:
-    for gradient rows, the derivative strategy, ``"blocked"`` or ``"checkpoint:K"`` (None:
+    for gradient rows, the derivative strategy, ``"checkpoint:K"`` (None:
     dqnav's default).
     """
 
@@ -91,9 +91,7 @@ def _selector(v: Variant):
     kw = {}
     if v.adjoint is not None:
         kind, _, every = v.adjoint.partition(":")
-        if kind == "blocked" and hasattr(dqnav, "BlockedAdjoint"):
-            kw["adjoint"] = dqnav.BlockedAdjoint()
-        elif kind == "checkpoint" and hasattr(dqnav, "RecursiveCheckpointAdjoint"):
+        if kind == "checkpoint" and hasattr(dqnav, "RecursiveCheckpointAdjoint"):
             kw["adjoint"] = dqnav.RecursiveCheckpointAdjoint(checkpoint_every=int(every))
         elif kind == "checkpoint" and {"checkpoint_every", "block"} <= set(_PARAMS):
             kw.update(checkpoint_every=int(every), block=None)
