@@ -11,10 +11,13 @@ import shutil
 import tempfile
 
 # Compile time, not semantics. Most of the suite's time is XLA compiling small programs, so
-# the tests compile with LLVM's optimisation level 0 (no fast-math or reassociation at any
-# level; where LLVM contracts a product and a sum into an FMA may differ, a last-bit change;
-# no test compares with values computed at another level, and the notebooks' stated numbers
-# are rounded) and share one persistent compilation cache among
+# the tests compile with LLVM's optimisation level 0 and with XLA:CPU's elemental emitters for
+# fusions instead of its MLIR fusion emitters (``--xla_cpu_use_fusion_emitters=false``: the
+# kernel's gradient and tangent programs compile in half the time). Neither changes what is
+# computed: no fast-math or reassociation either way; where LLVM contracts a product and a sum
+# into an FMA may differ, a last-bit change; no test compares with values computed under
+# other flags, and the notebooks' stated numbers are rounded. The tests also share one
+# persistent compilation cache among
 # the pytest-xdist workers and every subprocess they start (the x64-off rerun, notebooks, the
 # command line, the benchmark smoke run): a program one process compiled, another loads
 # (every program, however quick to compile: many are small eager operations).
@@ -24,7 +27,10 @@ import tempfile
 # Subprocesses that set XLA_FLAGS themselves (a forced device count) add
 # $DQNAV_TEST_XLA_EXTRA to them.
 if os.environ.get("DQNAV_TEST_XLA_DEFAULT") != "1":
-    os.environ.setdefault("DQNAV_TEST_XLA_EXTRA", "--xla_backend_optimization_level=0")
+    os.environ.setdefault(
+        "DQNAV_TEST_XLA_EXTRA",
+        "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false",
+    )
     _flags = os.environ.get("XLA_FLAGS", "")
     if "xla_backend_optimization_level" not in _flags:
         os.environ["XLA_FLAGS"] = f"{_flags} {os.environ['DQNAV_TEST_XLA_EXTRA']}".strip()
@@ -35,6 +41,7 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 X64 = os.environ.get("DQNAV_TEST_X64", "1") != "0"
 jax.config.update("jax_enable_x64", X64)
@@ -43,6 +50,18 @@ jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 # The longest single tests (a subprocess each, about a minute on the 2-core machine): first of all.
 _FIRST = ("test_x64_off.py", "test_notebooks.py", "test_benchmark.py", "test_sharding.py")
+
+
+DEFAULT_XLA = os.environ.get("DQNAV_TEST_XLA_DEFAULT") == "1"
+
+
+def pytest_runtest_setup(item):
+    """Tests marked ``default_xla`` run only under XLA's default flags (see test_x64_off.py)."""
+    if item.get_closest_marker("default_xla") is not None and not DEFAULT_XLA:
+        pytest.skip(
+            "a rounding-level claim about XLA's default compilation: run by "
+            "tests/test_x64_off.py with the default flags (x64 on and off)"
+        )
 
 
 def pytest_collection_modifyitems(config, items):

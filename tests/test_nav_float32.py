@@ -52,6 +52,7 @@ def _rest_imu(earth, lat, alt, rph, dt, n):
 
 @pytest.mark.slow  # two compilations (one per mode), about 4 s each
 @pytest.mark.both_modes
+@pytest.mark.default_xla  # the bound below is "a few ε g": rounding of the default build
 def test_float32_at_rest_ten_minutes_stays_at_its_resolution():
     """10 min at rest, 6 000 steps, at the equator, ±45° and 80°: position within the
     output's rounding plus the vertical channel's growth of an ε g gravitation error, not
