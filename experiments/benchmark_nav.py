@@ -21,6 +21,10 @@ Rows (ratios = pyins time / dqnav time, measured in this one run; > 1 means dqna
     python experiments/benchmark_nav.py            # the full run
     python experiments/benchmark_nav.py --small    # 10⁴ steps, 50 trajectories of 1 000 steps
 
+Like ``benchmark.py``, it re-runs itself with XLA:CPU's buffers on transparent huge pages
+(glibc's ``malloc`` tunable, ``experiments/_hugepages.py``), as NumPy's (pyins') already are;
+``--no-hugepages`` keeps glibc's default.
+
 Writes experiments/results/benchmark_nav[_small].{csv,md}.
 """
 
@@ -31,7 +35,11 @@ import os
 import sys
 import time
 
-os.environ.setdefault("GLIBC_TUNABLES", "glibc.malloc.hugetlb=1")
+if __name__ == "__main__":
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _hugepages import with_hugepages
+
+    with_hugepages()  # XLA's buffers on huge pages, as NumPy's (pyins') are; before any import
 
 import jax  # noqa: E402
 
@@ -107,6 +115,7 @@ def main(argv=None):
     ap.add_argument("--mc-steps", type=int, default=None)
     ap.add_argument("--pyins-mc", type=int, default=None)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-hugepages", action="store_true", help="glibc's default page policy")
     a = ap.parse_args(argv)
     steps = a.steps or (10_000 if a.small else 1_000_000)
     batch = a.batch or (50 if a.small else 1000)

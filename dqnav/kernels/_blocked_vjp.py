@@ -175,12 +175,23 @@ def _blocked_bwd(k, h, renormalize, block, final, tile, res, ct):
     real arithmetic). The adjoint of that composition needs N only where a state leaves the
     chain: each state's cotangent is pulled back through N at θ_i, vectorised over a block,
     and the sequential reverse recurrence is linear, one product per step:
-    μ_{i−1} = ĝ_{i−1} + Rᵀ(ϑ_i) μ_i; the factors' cotangents Lᵀ(θ_{i−1}) μ_i are vectorised
-    again. Π_i is unit to rounding, so μ is evaluated at the stored (normalised) states
-    (with ``final``, recomputed from each block's start by the plain chain, which agrees with
-    the forward pass's compensated chain to rounding); gradients equal those of the
-    step-by-step discrete adjoint to rounding. Without
-    renormalisation it is the exact discrete adjoint.
+    μ_{i−1} = ĝ_{i−1} + Rᵀ(ϑ_i) μ_i. The same reverse scan pulls each factor's cotangent
+    Lᵀ(θ_{i−1}) μ_i back through ϑ = exp_dual(Φ) (its vjp, step by step over the tile's
+    lanes), so Φ's cotangent leaves the scan computed once per step; the cross products of
+    (2.2)/(2.6) are then transposed vectorised over the block, and the increments'
+    cotangents are accumulated batch-last, (n · 3, batch), as the factors read them, and
+    transposed once at the end. Π_i is unit to rounding, so μ is evaluated at the stored
+    (normalised) states (with ``final``, recomputed from each block's start by the plain
+    chain, which agrees with the forward pass's compensated chain to rounding); gradients
+    equal those of the step-by-step discrete adjoint to rounding. Without renormalisation it
+    is the exact discrete adjoint.
+
+    Why the cotangents take that route (measured on the navigation benchmark's gradient wrt
+    the increments, 1 000 × 2 000 steps): with exp_dual's vjp vectorised after the scan and
+    the slab cotangents transposed block by block, XLA:CPU fused the whole reverse
+    expression into the loop that writes the increments' cotangent, re-evaluating it for
+    every window row and component that reads it, whenever nothing else (the coefficients'
+    gradient) needed it materialised: 1.5 × the time of the gradient wrt C, p and b together.
     """
     C, p, b, (saved, theta_n, theta0) = res
     g = Blocks(k, h, p, block, renormalize, tile)
@@ -224,16 +235,12 @@ def _blocked_bwd(k, h, renormalize, block, final, tile, res, ct):
     def back(carry, bufs, t0, skip, s0, steps, theta_start):
         gth, galg, gp, gb = carry
         xp, xb = g.slab(p2, t0, s0, steps), g.slab(b2, t0, s0, steps)
-        factors, f_vjp, bufs = jax.vjp(
-            lambda C_, xp_, xb_: g.factors(C_, xp_, xb_, steps, bufs),
-            C,
-            xp,
-            xb,
-            has_aux=True,
-        )
+        XpT, XbT, bufs = g.staged(xp, xb, steps, bufs)  # (rows · 3, lanes), batch axis last
+        Phi, phi_vjp = jax.vjp(lambda *a: g.phi_of(*a, steps), C, XpT, XbT)
+        factors = g.exp(Phi)
         if final:  # the states before each step, recomputed from the block's start
             _, prev = jax.lax.scan(lambda th, f: (g.step(th, f), th), theta_start, factors)
-            xs = (factors,)
+            go = None
         else:
             both = rows8(states, t0, s0, steps + 1, unit=True)  # θ before and after each step
             prev = tuple(x[:-1] for x in both)
@@ -241,22 +248,35 @@ def _blocked_bwd(k, h, renormalize, block, final, tile, res, ct):
             go = tuple(g.fresh(skip, x) for x in rows8(gout, t0, 1 + s0, steps))
             if renormalize:  # the states' cotangents pulled back through N, vectorised
                 go = _normalize_vjp(tuple(x[1:] for x in both), go)
-            xs = (factors, go)
         if renormalize:  # N(θ₀) for the first step; the other states are unit already
             prev = normalize(prev)
 
         def rbody(mu, x):
-            if len(x) == 2:
-                mu = tuple(u + v for u, v in zip(mu, x[1], strict=True))
-            return _right_adjoint(x[0], mu), mu
+            """μ_i (plus the state's own cotangent) → μ_{i−1}; and Φ_i's cotangent, from ϑ_i's
+            Lᵀ(θ_{i−1}) μ_i through exp_dual's vjp, step by step."""
+            f, th, phi, go_i = x
+            if go_i is not None:
+                mu = tuple(u + v for u, v in zip(mu, go_i, strict=True))
+            ct_phi = jax.vjp(g.exp, phi)[1](_left_adjoint(th, mu))[0]
+            return _right_adjoint(f, mu), ct_phi
 
-        gth, mus = jax.lax.scan(rbody, gth, xs, reverse=True)
-        galg_b, gxp, gxb = f_vjp(_left_adjoint(prev, mus))
+        # Φ's cotangent leaves the scan as its output, computed once per step: left to
+        # XLA (one vectorised vjp after the scan) it is fused into the loop that writes the
+        # increments' cotangent and re-evaluated for every row and component reading it.
+        gth, ct_phi = jax.lax.scan(rbody, gth, (factors, prev, Phi, go), reverse=True)
+        galg_b, gxp, gxb = phi_vjp(ct_phi)
         galg = jax.tree_util.tree_map(jnp.add, galg, galg_b)
         # Neighbouring blocks share ``history`` rows: add into the cotangent, do not overwrite.
-        at = (t0, s0 * g.k, 0)
-        gp = jax.lax.dynamic_update_slice(gp, g.slab(gp, t0, s0, steps) + gxp, at)
-        gb = jax.lax.dynamic_update_slice(gb, g.slab(gb, t0, s0, steps) + gxb, at)
+        # The cotangents stay batch-last, (rows · 3, lanes) as the factors read them, added
+        # into (n · 3, Bt) buffers transposed once at the end.
+        at = (s0 * g.k * 3, t0)
+        shape = (gxp.shape[0], g.size)
+        gp = jax.lax.dynamic_update_slice(
+            gp, jax.lax.dynamic_slice(gp, at, shape) + gxp[:, : g.size], at
+        )
+        gb = jax.lax.dynamic_update_slice(
+            gb, jax.lax.dynamic_slice(gb, at, shape) + gxb[:, : g.size], at
+        )
         return (gth, galg, gp, gb), bufs
 
     def one_tile(carry, t0, skip):
@@ -293,8 +313,10 @@ def _blocked_bwd(k, h, renormalize, block, final, tile, res, ct):
         return gt, galg, gp, gb
 
     galg = jnp.zeros_like(C)
-    carry = (gtheta, galg, jnp.zeros_like(p2), jnp.zeros_like(b2))
+    zeros = jnp.zeros((g.n * 3, Bt), dtype)
+    carry = (gtheta, galg, zeros, zeros)
     gth, galg, gp, gb = g.tiles(one_tile, carry)
+    gp, gb = (jnp.transpose(x.reshape(g.n, 3, Bt), (2, 0, 1)) for x in (gp, gb))
     if renormalize:  # the chain starts from N(θ₀)
         gth = _normalize_vjp(flat(theta0), gth)
     if gout is not None:

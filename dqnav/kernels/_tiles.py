@@ -174,7 +174,34 @@ class Blocks:
 
         Padding lanes (see :func:`lanes`) get zero increments: their factors are the identity.
         """
-        k, h, size, wide = self.k, self.h, self.size, self.wide
+        XpT, XbT, bufs = self.staged(xp, xb, steps, bufs)
+        return self.exp(self.phi_of(C, XpT, XbT, steps)), bufs
+
+    def staged(self, xp, xb, steps, bufs):
+        """The slabs (size, steps k + h, 3) transposed to (rows · 3, lanes), batch axis last
+        (padding lanes 0), and the staging buffers updated (see :meth:`buffers`)."""
+        size, wide = self.size, self.wide
+        R = steps * self.k + self.h
+
+        def transposed(x, lanes_):  # (size, R, 3) → (R · 3, lanes), padding lanes 0
+            x = x.reshape(size, R * 3)
+            if lanes_ > size:
+                x = jnp.pad(x, ((0, lanes_ - size), (0, 0)))
+            return jnp.transpose(x)
+
+        if bufs:  # the transposes written once into the buffers (lanes ≥ size stay 0)
+            bufs = tuple(
+                jax.lax.dynamic_update_slice(u, transposed(x, size), (0, 0))
+                for u, x in zip(bufs, (xp, xb), strict=True)
+            )
+            XpT, XbT = (u[: R * 3] for u in bufs)
+        else:  # XLA fuses each transpose into its consumers
+            XpT, XbT = transposed(xp, wide), transposed(xb, wide)
+        return XpT, XbT, bufs
+
+    def phi_of(self, C, XpT, XbT, steps):
+        """Φ = (φ, φ°) (2.2)/(2.6), 3 + 3 × (steps, lanes), from the staged increments."""
+        k, h, wide = self.k, self.h, self.wide
         R = steps * k + h
 
         def rows(xt):  # rows[a][j] (steps, lanes): row a + i k of step i; the batch axis last
@@ -183,26 +210,16 @@ class Blocks:
                 [xt[a : a + (steps - 1) * k + 1 : k, j] for j in range(3)] for a in range(h + k)
             ]
 
-        def transposed(x, lanes_):  # (size, R, 3) → (R · 3, lanes), padding lanes 0
-            x = x.reshape(size, R * 3)
-            if lanes_ > size:
-                x = jnp.pad(x, ((0, lanes_ - size), (0, 0)))
-            return jnp.transpose(x)
-
-        C = jnp.asarray(C).astype(xp.dtype)
+        C = jnp.asarray(C).astype(XpT.dtype)
         D = C - C.T
-        if bufs:  # the transposes written once into the buffers (lanes ≥ size stay 0)
-            bufs = tuple(
-                jax.lax.dynamic_update_slice(u, transposed(x, size), (0, 0))
-                for u, x in zip(bufs, (xp, xb), strict=True)
-            )
-            P, Bv = (rows(u[: R * 3]) for u in bufs)
-        else:  # XLA fuses each transpose into its consumers
-            P, Bv = rows(transposed(xp, wide)), rows(transposed(xb, wide))
-        phi, phi0 = bilinear_phi(D, k, h, P, Bv)
+        phi, phi0 = bilinear_phi(D, k, h, rows(XpT), rows(XbT))
         if h + k >= MATERIALIZE_PHI0_FROM:
             phi0 = materialize(phi0)
-        return exp_dual(phi, phi0, branch_free=self.branch_free), bufs
+        return phi, phi0
+
+    def exp(self, Phi):
+        """ϑ = exp_dual(Φ), 8 × (...) arrays, from Φ = (φ, φ°) (see :meth:`phi_of`)."""
+        return exp_dual(*Phi, branch_free=self.branch_free)
 
     def step(self, theta, f):
         """One plain (uncompensated) update, as the hand reverse pass recomputes states."""
