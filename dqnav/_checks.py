@@ -236,6 +236,11 @@ def _on_host(x) -> bool:
 def _all_finite(x) -> bool:
     """No NaN and no infinity in the concrete array ``x`` (see :func:`check_finite`)."""
     if _on_host(x):
+        if isinstance(x, jax.Array) and len(x.sharding.device_set) > 1:
+            # Shard by shard, each read in place: np.asarray of the whole array would first
+            # gather the shards into one new host array.
+            shards = (s for s in x.addressable_shards if s.replica_id == 0)
+            return all(bool(np.isfinite(np.asarray(s.data)).all()) for s in shards)
         return bool(np.isfinite(np.asarray(x)).all())
     with jax.ensure_compile_time_eval():  # a concrete value met while tracing a jit
         return bool(jnp.isfinite(x).all())

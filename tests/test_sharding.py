@@ -43,6 +43,20 @@ SCRIPT = textwrap.dedent(
         for x, y in ((got.theta.real, ref.real), (got.theta.dual, ref.dual),
                      (one.theta.real, ref.real)):
             assert float(jnp.abs(x - y).max()) <= tol, float(jnp.abs(x - y).max())
+    # Non-finite data is refused wherever it sits: checked shard by shard (read in place),
+    # host data after its placement on the mesh, arrays already on the mesh where they are.
+    P_batch = jax.sharding.PartitionSpec("batch")
+    mesh_sharding = jax.sharding.NamedSharding(dqnav.batch_mesh(), P_batch)
+    for B, at in ((8, (7, 3, 1)), (8, (2, 0, 0))):
+        bad = rng.normal(size=(B, 2 * 5, 3)) * 0.05
+        bad[at] = np.nan
+        for arg in (bad, jax.device_put(bad, mesh_sharding)):
+            try:
+                dqnav.integrate_sharded(alg, arg, np.zeros_like(bad))
+            except ValueError as e:
+                assert "NaN" in str(e), e
+            else:
+                raise AssertionError(f"NaN at {at} not refused")
     # A mesh from jax.make_mesh (Explicit axes by default) and one with Auto axes.
     p = jnp.asarray(rng.normal(size=(8, 2 * 12, 3)) * 0.05)
     b = jnp.asarray(rng.normal(size=(8, 2 * 12, 3)) * 0.5)
