@@ -8,6 +8,8 @@ the core checks hold in both modes. Tolerances in such tests scale with the dtyp
 import atexit
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 
 # Compile time, not semantics. Most of the suite's time is XLA compiling small programs, so
@@ -26,11 +28,28 @@ import tempfile
 # XLA's default optimisation level (what users and the benchmarks get).
 # Subprocesses that set XLA_FLAGS themselves (a forced device count) add
 # $DQNAV_TEST_XLA_EXTRA to them.
+_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+
+
+def _xla_accepts(flag: str) -> bool:
+    """Whether this jaxlib's XLA knows ``flag`` (XLA aborts the process on an unknown flag:
+    probed once, in a subprocess, before any test imports JAX)."""
+    env = dict(os.environ, XLA_FLAGS=flag, JAX_PLATFORMS="cpu")
+    probe = [sys.executable, "-c", "import jax; jax.devices()"]
+    try:
+        return subprocess.run(probe, env=env, capture_output=True, timeout=120).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+if os.environ.get("DQNAV_TEST_XLA_DEFAULT") != "1" and "DQNAV_TEST_XLA_EXTRA" not in os.environ:
+    # The elemental emitters' flag is recent (older jaxlibs, which pyproject allows, do not
+    # know it) and may be retired: used only where XLA accepts it.
+    _extra = "--xla_backend_optimization_level=0"
+    if _xla_accepts(_EMITTERS):
+        _extra = f"{_extra} {_EMITTERS}"
+    os.environ["DQNAV_TEST_XLA_EXTRA"] = _extra
 if os.environ.get("DQNAV_TEST_XLA_DEFAULT") != "1":
-    os.environ.setdefault(
-        "DQNAV_TEST_XLA_EXTRA",
-        "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false",
-    )
     _flags = os.environ.get("XLA_FLAGS", "")
     if "xla_backend_optimization_level" not in _flags:
         os.environ["XLA_FLAGS"] = f"{_flags} {os.environ['DQNAV_TEST_XLA_EXTRA']}".strip()
