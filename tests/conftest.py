@@ -15,10 +15,12 @@ import tempfile
 # Compile time, not semantics. Most of the suite's time is XLA compiling small programs, so
 # the tests compile with LLVM's optimisation level 0 and with XLA:CPU's elemental emitters for
 # fusions instead of its MLIR fusion emitters (``--xla_cpu_use_fusion_emitters=false``: the
-# kernel's gradient and tangent programs compile in half the time). Neither changes what is
-# computed: no fast-math or reassociation either way; where LLVM contracts a product and a sum
-# into an FMA may differ, a last-bit change; no test compares with values computed under
-# other flags, and the notebooks' stated numbers are rounded. The tests also share one
+# kernel's gradient and tangent programs compile in half the time). Neither changes the
+# arithmetic asked for (no fast-math or reassociation either way), but where LLVM contracts a
+# product and a sum into an FMA, and the transcendental functions' last bits, may differ: no
+# test compares with values computed under other flags, the notebooks' stated numbers are
+# rounded, and the float32 claims that rounding decides are marked ``default_xla`` and run
+# with the default flags by tests/test_x64_off.py. The tests also share one
 # persistent compilation cache among
 # the pytest-xdist workers and every subprocess they start (the x64-off rerun, notebooks, the
 # command line, the benchmark smoke run): a program one process compiled, another loads
