@@ -232,11 +232,15 @@ def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
     start = _inertial_start(earth, r0, v0)
     means = _cubic_means(W, 0.0, 1.0)
     dr, dV, _ = _intervals(earth, r0, W, means, halves, H, m, 0, start)
-    dr = jnp.concatenate([start[0][..., None, :], dr], axis=-2)
-    dV = jnp.concatenate([start[2][..., None, :], dV], axis=-2)
 
+    # State 0 and states 1 … N to ECEF separately, joined at the end: each output is then
+    # written once, not dr and dV copied into (N + 1)-row arrays first.
     t = jnp.arange(N + 1, dtype=dtype) * H
-    return (t, *_to_ecef(earth, t, r0, dr, dV, Lam))
+    head = _to_ecef(
+        earth, t[:1], r0, start[0][..., None, :], start[2][..., None, :], Lam[..., :1, :]
+    )
+    rest = _to_ecef(earth, t[1:], r0, dr, dV, Lam[..., 1:, :])
+    return (t, *(jnp.concatenate(pair, axis=-2) for pair in zip(head, rest, strict=True)))
 
 
 _run_jit = jax.jit(_run, static_argnums=(0, 6))
