@@ -31,6 +31,7 @@ import tempfile
 # Subprocesses that set XLA_FLAGS themselves (a forced device count) add
 # $DQNAV_TEST_XLA_EXTRA to them.
 _EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+DEFAULT_XLA = os.environ.get("DQNAV_TEST_XLA_DEFAULT") == "1"
 
 
 def _xla_accepts(flag: str) -> bool:
@@ -44,14 +45,14 @@ def _xla_accepts(flag: str) -> bool:
         return False
 
 
-if os.environ.get("DQNAV_TEST_XLA_DEFAULT") != "1" and "DQNAV_TEST_XLA_EXTRA" not in os.environ:
-    # The elemental emitters' flag is recent (older jaxlibs, which pyproject allows, do not
-    # know it) and may be retired: used only where XLA accepts it.
-    _extra = "--xla_backend_optimization_level=0"
-    if _xla_accepts(_EMITTERS):
-        _extra = f"{_extra} {_EMITTERS}"
-    os.environ["DQNAV_TEST_XLA_EXTRA"] = _extra
-if os.environ.get("DQNAV_TEST_XLA_DEFAULT") != "1":
+if not DEFAULT_XLA:
+    if "DQNAV_TEST_XLA_EXTRA" not in os.environ:
+        # The elemental emitters' flag is recent (older jaxlibs, which pyproject allows, do
+        # not know it) and may be retired: used only where XLA accepts it.
+        _extra = "--xla_backend_optimization_level=0"
+        if _xla_accepts(_EMITTERS):
+            _extra = f"{_extra} {_EMITTERS}"
+        os.environ["DQNAV_TEST_XLA_EXTRA"] = _extra
     _flags = os.environ.get("XLA_FLAGS", "")
     if "xla_backend_optimization_level" not in _flags:
         os.environ["XLA_FLAGS"] = f"{_flags} {os.environ['DQNAV_TEST_XLA_EXTRA']}".strip()
@@ -71,9 +72,6 @@ jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 # The longest single tests (a subprocess each, about a minute on the 2-core machine): first of all.
 _FIRST = ("test_x64_off.py", "test_notebooks.py", "test_benchmark.py", "test_sharding.py")
-
-
-DEFAULT_XLA = os.environ.get("DQNAV_TEST_XLA_DEFAULT") == "1"
 
 
 def pytest_runtest_setup(item):

@@ -67,8 +67,9 @@ class BlockedAdjoint:
     ``method`` "scan" or "chunked"). Reverse mode (``jax.grad``, ``jax.vjp``,
     ``jax.jacrev``) runs the batch tiles and, in each, the blocks in reverse: it pulls the
     states' cotangents back through the renormalisation, runs the linear reverse recurrence
-    of the chain (one product per step) and pulls the result through the ``jax.vjp`` of each
-    block's factor map (to the coefficients, p and b). Memory is bounded without
+    of the chain (one product per step), taking each factor's cotangent through exp_dual's
+    vjp in the same reverse scan, and pulls Φ's cotangents through the ``jax.vjp`` of each
+    block's map (2.2)/(2.6) (to the coefficients, p and b). Memory is bounded without
     checkpointing: the states are read from the output (``states="all"``) or recomputed from
     θ at every block start (``states="final"``: (N / 16) · batch · 8 numbers). Forward mode
     (``jax.jvp``, ``jax.jacfwd``, ``jax.linearize``) is the forward-mode derivative of the
