@@ -53,8 +53,8 @@ class SensorErrors:
     def corrupt(self, dtheta, dv, dt):
         """Measured increments from true ones, (..., n, 3) each: the model above without noise."""
         mg, ma = self._matrices()
-        dtheta = jnp.einsum("...ij,...nj->...ni", mg, dtheta) + self.gyro_bias[..., None, :] * dt
-        dv = jnp.einsum("...ij,...nj->...ni", ma, dv) + self.accel_bias[..., None, :] * dt
+        dtheta = _apply3(mg, dtheta) + self.gyro_bias[..., None, :] * dt
+        dv = _apply3(ma, dv) + self.accel_bias[..., None, :] * dt
         return dtheta, dv
 
     def compensate(self, dtheta, dv, dt):
@@ -62,9 +62,17 @@ class SensorErrors:
         mg, ma = self._matrices()
         g = dtheta - self.gyro_bias[..., None, :] * dt
         a = dv - self.accel_bias[..., None, :] * dt
-        g = jnp.einsum("...ij,...nj->...ni", _inverse3(mg), g)
-        a = jnp.einsum("...ij,...nj->...ni", _inverse3(ma), a)
-        return g, a
+        return _apply3(_inverse3(mg), g), _apply3(_inverse3(ma), a)
+
+
+def _apply3(m, x):
+    """m x for matrices (..., 3, 3) and rows x (..., n, 3), as three products and sums.
+
+    Written out rather than as an einsum: XLA:CPU then fuses it with the bias term into one
+    elementwise pass over the rows (an einsum is a separate matrix-product pass over the
+    whole (..., n, 3) array, ~10 ms for 1 000 × 2 000 rows).
+    """
+    return sum(m[..., None, :, j] * x[..., j : j + 1] for j in range(3))
 
 
 def _inverse3(m):

@@ -35,6 +35,7 @@ from ._mechanisation import (
     _gravity_every,
     _inertial_start,
     _prepare,
+    _start_point,
     _thrust,
     _to_ecef,
 )
@@ -193,7 +194,9 @@ class _Run:
         _, _, r0, v0, q0 = _prepare(dtheta, dv, x0, None, dt, self.batch)
         theta = DualQuaternion.from_attitude_velocity(q0, jnp.zeros_like(r0))
         self.real, self.dual = theta.real, theta.dual
-        self.r0 = r0  # positions are carried relative to it (float32: no rounding at |r0|)
+        # positions are carried relative to it (float32: no rounding at |r0|); at x0's own
+        # batch shape, so that the reference drift is formed once per start point
+        self.r0 = _start_point(x0, self.dtype)
         self.carry = _inertial_start(self.earth, r0, v0)
         self.rows_p = np.zeros((*self.batch, 0, 3), self.dtype)  # rows not yet integrated
         self.rows_b = self.rows_p  # (the first `hist` of them past data)
