@@ -9,7 +9,8 @@ Rows (ratios = pyins time / dqnav time, measured in this one run; > 1 means dqna
    instability on both triads, drawn by a vmapped ``sensor_noise``, timed separately), run
    as one batched call vs pyins
    running the trajectories one after another (timed on ``--pyins-mc`` of them, throughput
-   extrapolated);
+   extrapolated); once returning the final positions (the Monte Carlo statistic), once every
+   state's position, velocity and attitude (what pyins' Integrator always returns);
 3. the gradient of a batch loss (mean squared final position error wrt the accelerometer
    and gyro biases) against the forward batch: throughput ratio gradient / forward, once
    with ``navigate``'s default adjoint (dqnav.integrate's default on the blocked kernel,
@@ -170,15 +171,37 @@ def main(argv=None):
     t_pmc = pyins_each * batch
     rows.append(
         {
-            "row": f"Monte Carlo {batch} x {mc_steps} steps (pyins: {pyins_mc} timed, scaled)",
+            "row": f"Monte Carlo {batch} x {mc_steps} steps, final positions "
+            f"(pyins: {pyins_mc} timed, scaled)",
             "pyins s": f"{t_pmc:.3f}",
             "dqnav s": f"{t_mc:.3f}",
             "ratio pyins/dqnav": f"{t_pmc / t_mc:.2f}",
         }
     )
+
+    # The same batch returning every state (position, velocity, attitude), as pyins'
+    # Integrator does (its table of lat, lon, alt, VN, VE, VD, roll, pitch, heading per
+    # step): the row above lets XLA drop what the final positions do not need.
+    def mc_whole(n_g, n_a, gyro_bias, accel_bias):
+        errs = nav.sensor_errors(gyro_bias=gyro_bias, accel_bias=accel_bias)
+        tr = nav.navigate(ALG, w + n_g, f + n_a, DT, x0, earth=EARTH, sensor_errors=errs)
+        return tr.ecef, tr.velocity_ecef, tr.quaternion_eb
+
+    whole = jax.jit(mc_whole)
+    jax.block_until_ready(whole(n_g, n_a, zb, zb))
+    t_whole = best(lambda: whole(n_g, n_a, zb, zb), a.repeat)
     rows.append(
         {
-            "row": "  noise draw for the batch (dqnav, not in the row above)",
+            "row": f"Monte Carlo {batch} x {mc_steps} steps, every state returned (ECEF position, "
+            "velocity, attitude quaternion)",
+            "pyins s": f"{t_pmc:.3f}",
+            "dqnav s": f"{t_whole:.3f}",
+            "ratio pyins/dqnav": f"{t_pmc / t_whole:.2f}",
+        }
+    )
+    rows.append(
+        {
+            "row": "  noise draw for the batch (dqnav, not in the rows above)",
             "pyins s": "-",
             "dqnav s": f"{t_noise:.3f}",
             "ratio pyins/dqnav": "-",

@@ -147,19 +147,12 @@ class Earth:
 
     def gravitation_at(self, r):
         """Gravitation in ECEF at r (..., 3), no input checks (used inside the mechanisation)."""
-        return jnp.stack(self.gravitation_components(r[..., 0], r[..., 1], r[..., 2]), axis=-1)
-
-    def gravitation_components(self, x, y, z):
-        """:meth:`gravitation_at` on the components x, y, z (...) of r: a 3-tuple.
-
-        γ(φ, h) · down(φ, λ) + Ω × (Ω × r) component by component, nothing stacked: the
-        low-rate recurrence's loop works on components (contiguous rows of the batch; a
-        stacked (..., 3) result makes XLA:CPU recompute the shared factors per component).
-        """
-        sl, cl, clon, slon, alt = geodetic_trig_components(x, y, z, self)
+        sl, cl, clon, slon, alt = geodetic_trig(r, self)
         g = self._gravity_s2(sl * sl, alt)
+        down = -jnp.stack([cl * clon, cl * slon, sl], axis=-1)
         w2 = self.rate**2
-        return g * -(cl * clon) + -w2 * x, g * -(cl * slon) + -w2 * y, g * -sl
+        centripetal = jnp.stack([-w2 * r[..., 0], -w2 * r[..., 1], jnp.zeros_like(r[..., 2])], -1)
+        return g[..., None] * down + centripetal
 
 
 def geodetic_trig(r, earth: Earth, iterations: int = 2):
@@ -170,11 +163,7 @@ def geodetic_trig(r, earth: Earth, iterations: int = 2):
     for heights from −10 km to 1 000 km. Smooth everywhere but on the polar axis (p = 0), so
     gradients are finite at the equator.
     """
-    return geodetic_trig_components(r[..., 0], r[..., 1], r[..., 2], earth, iterations)
-
-
-def geodetic_trig_components(x, y, z, earth: Earth, iterations: int = 2):
-    """:func:`geodetic_trig` of the components x, y, z (...) of ECEF positions."""
+    x, y, z = r[..., 0], r[..., 1], r[..., 2]
     a, b, e2 = earth.a, earth.b, earth.e2
     ep2 = e2 / (1.0 - e2)
     p = jnp.sqrt(x * x + y * y)

@@ -95,7 +95,11 @@ def _hermite(s):
 # ------------------------------------------------------------------------------- frames
 def _rot_z(v, angle):
     """R_z(angle) v for vectors (..., 3), angle broadcasting against v[..., 0]."""
-    c, s = jnp.cos(angle), jnp.sin(angle)
+    return _rot_z_cs(v, jnp.cos(angle), jnp.sin(angle))
+
+
+def _rot_z_cs(v, c, s):
+    """R_z v for vectors (..., 3), c and s the cosine and sine of the angle."""
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     xr, yr = c * x - s * y, s * x + c * y
     return jnp.stack([xr, yr, jnp.broadcast_to(z, xr.shape)], axis=-1)
@@ -109,30 +113,18 @@ def _gravitation_inertial(earth: Earth, r0, dr, t):
     |r0|) enters the gravitation's value at its relative precision and is not carried on.
     """
     wt = earth.rate * t
-    g = _gravitation_c(earth, _split(r0), _split(dr), jnp.cos(wt), jnp.sin(wt))
-    return jnp.stack(g, axis=-1)
+    return _gravitation_cs(earth, r0, dr, jnp.cos(wt), jnp.sin(wt))
 
 
-# Components: the low-rate loop carries every vector as a 3-tuple of (...) arrays (the
-# batch's contiguous rows), so that XLA:CPU fuses each component's arithmetic without
-# stacking; the rotations by the Earth's angle take its cos and sin computed outside the
-# loop for all nodes at once (inside, a scalar cos fused into a batch-wide loop is
-# evaluated per element). The same arithmetic as the (..., 3) forms, term for term.
-def _split(v):
-    """(..., 3) → the 3-tuple of its components."""
-    return v[..., 0], v[..., 1], v[..., 2]
+def _gravitation_cs(earth: Earth, r0, dr, c, s):
+    """:func:`_gravitation_inertial` with c, s = cos ω t, sin ω t given.
 
-
-def _rot_z_c(v, c, s):
-    """R_z v on components, c and s the cosine and sine of the angle."""
-    x, y, z = v
-    return c * x - s * y, s * x + c * y, z
-
-
-def _gravitation_c(earth: Earth, r0, dr, c, s):
-    """:func:`_gravitation_inertial` on components, c, s = cos ω t, sin ω t."""
-    x, y, z = _rot_z_c(dr, c, -s)
-    return _rot_z_c(earth.gravitation_components(r0[0] + x, r0[1] + y, r0[2] + z), c, s)
+    Inside the low-rate loop they come from outside it, computed for all nodes at once
+    (:func:`_node_trig`): XLA:CPU otherwise fuses the scalar cos and sin into the loop's
+    batch-wide fusions (measured: the low-rate part of a 1 000 × 2 000-step batch, 132 →
+    111 ms).
+    """
+    return _rot_z_cs(earth.gravitation_at(r0 + _rot_z_cs(dr, c, -s)), c, s)
 
 
 def _rotation_defects(rate: float, tau):
@@ -184,46 +176,31 @@ def _rkn_step(earth: Earth, r0, carry, M, D_mid, D_end, dW_end, drifts, trig):
     In the start-relative form: ``carry`` = (dr, er, dV, eV, G0), dr = r − ρ(T) and dV =
     V − ρ̇(T) with their compensated-summation residuals er, eV (see
     :func:`_reference_drift`), G0 the inertial gravitation at the node; ``drifts`` the
-    node's :func:`_node_drifts`; ``trig`` = (cos, sin) of ω (T + M/2) and of ω (T + M).
-    Every vector (r0 too) is a 3-tuple of components (see :func:`_split`).
+    node's :func:`_node_drifts`; ``trig`` the cos and sin of ω (T + M/2) and ω (T + M)
+    (:func:`_node_trig`).
     """
     dr, er, dV, eV, G0 = carry
     h = 0.5 * M
     c_h, c_M, cv_M = drifts
-    (cos_h, sin_h), (cos_M, sin_M) = trig
-
-    def vec(f, *vs):
-        return tuple(f(*xs) for xs in zip(*vs, strict=True))
-
-    base_h = vec(lambda a, b, c: a + (b * h + c), dr, dV, c_h)
-    base_M = vec(lambda a, b, c: a + (b * M + c), dr, dV, c_M)
-    k3, k4 = 0.25 * M * M, 0.5 * M * M
-    G2 = _gravitation_c(earth, r0, vec(jnp.add, base_h, D_mid), cos_h, sin_h)
-    pos3 = vec(lambda a, d, g: a + (d + k3 * g), base_h, D_mid, G0)
-    G3 = _gravitation_c(earth, r0, pos3, cos_h, sin_h)
-    pos4 = vec(lambda a, d, g: a + (d + k4 * g), base_M, D_end, G2)
-    G4 = _gravitation_c(earth, r0, pos4, cos_M, sin_M)
-    E_M = vec(lambda g0, g2, g3: M * M / 6.0 * (g0 + g2 + g3), G0, G2, G3)
-    F_M = vec(lambda g0, g2, g3, g4: M / 6.0 * (g0 + 2.0 * g2 + 2.0 * g3 + g4), G0, G2, G3, G4)
-    dr1, er1 = zip(
-        *vec(
-            lambda a, v, c, d, e, r, w: _two_sum(a, (v * M + c) + (d + e) + (r + w * M)),
-            dr,
-            dV,
-            c_M,
-            D_end,
-            E_M,
-            er,
-            eV,
-        ),
-        strict=True,
-    )
-    dV1, eV1 = zip(
-        *vec(lambda v, dw, f, cv, w: _two_sum(v, (dw + f) + (cv + w)), dV, dW_end, F_M, cv_M, eV),
-        strict=True,
-    )
-    G1 = _gravitation_c(earth, r0, dr1, cos_M, sin_M)
+    trig = {h: trig[:2], M: trig[2:]}
+    base = lambda tau, c: dr + (dV * tau + c)  # noqa: E731
+    g = lambda tau, pos: _gravitation_cs(earth, r0, pos, *trig[tau])  # noqa: E731
+    G2 = g(h, base(h, c_h) + D_mid)
+    G3 = g(h, base(h, c_h) + (D_mid + 0.25 * M * M * G0))
+    G4 = g(M, base(M, c_M) + (D_end + 0.5 * M * M * G2))
+    E_M = M * M / 6.0 * (G0 + G2 + G3)
+    F_M = M / 6.0 * (G0 + 2.0 * G2 + 2.0 * G3 + G4)
+    dr1, er1 = _two_sum(dr, (dV * M + c_M) + (D_end + E_M) + (er + eV * M))
+    dV1, eV1 = _two_sum(dV, (dW_end + F_M) + (cv_M + eV))
+    G1 = g(M, dr1)
     return (dr1, er1, dV1, eV1, G1), E_M, F_M
+
+
+def _node_trig(earth: Earth, T, M):
+    """cos, sin of ω (T + M/2) and of ω (T + M) at the nodes T (the arguments of
+    :func:`_gravitation_inertial` inside :func:`_rkn_step`, the same values)."""
+    wh, wM = earth.rate * (T + 0.5 * M), earth.rate * (T + M)
+    return jnp.cos(wh), jnp.sin(wh), jnp.cos(wM), jnp.sin(wM)
 
 
 def _default_gravity_every(H: float) -> int:
@@ -281,39 +258,30 @@ def _intervals(earth: Earth, r0, W, means, halves, H: float, m: int, n0, carry):
         axis=-2,
     )
 
-    # 3. The low-rate recurrence for position and velocity under gravitation, on components.
+    # 3. The low-rate recurrence for position and velocity under gravitation.
     T = (n0 + jnp.arange(L)).astype(dtype) * (m * H)
-    nodes_c = lambda x: tuple(jnp.moveaxis(c, -1, 0) for c in _split(x))  # noqa: E731
-    r0c = _split(r0)
-
-    def trig(Tn, M):
-        """(cos, sin) of ω (T + M/2) and of ω (T + M) for the nodes Tn."""
-        return tuple(
-            (jnp.cos(a), jnp.sin(a)) for a in (earth.rate * (Tn + 0.5 * M), earth.rate * (Tn + M))
-        )
+    node_first = lambda x: jnp.moveaxis(x, -2, 0)  # noqa: E731
 
     def body(carry, xs):
-        dmid, dend, dwend, drifts, tr = xs
-        carry1, E_M, F_M = _rkn_step(earth, r0c, carry, m * H, dmid, dend, dwend, drifts, tr)
+        trig, dmid, dend, dwend, drifts = xs
+        carry1, E_M, F_M = _rkn_step(earth, r0, carry, m * H, dmid, dend, dwend, drifts, trig)
         return carry1, (*carry, E_M, F_M, carry1[-1])
 
-    carry = tuple(map(_split, carry))
-    xs = (nodes_c(D_mid), nodes_c(D_end), nodes_c(dW_end))
+    drifts = _node_drifts(earth, r0, T[:L_full], m * H)
+    xs = (T, node_first(D_mid), node_first(D_end), node_first(dW_end))
+    xs_full = jax.tree_util.tree_map(lambda x: x[:L_full], xs) + (tuple(map(node_first, drifts)),)
+    xs_full = (_node_trig(earth, xs_full[0], m * H), *xs_full[1:])
     outs = []
     if L_full:
-        drifts = tuple(map(nodes_c, _node_drifts(earth, r0, T[:L_full], m * H)))
-        xs_full = jax.tree_util.tree_map(lambda x: x[:L_full], xs)
-        xs_full += (drifts, trig(T[:L_full], m * H))
         carry, ys = jax.lax.scan(body, carry, xs_full)
-        outs.append(tuple(jnp.stack(y, axis=-1) for y in ys))  # (L_full, ..., 3) each
+        outs.append(ys)
     if rem:
         tail = jax.tree_util.tree_map(lambda x: x[L_full], xs)
-        drifts = tuple(_split(d[..., 0, :]) for d in _node_drifts(earth, r0, T[L_full:], rem * H))
-        tr = trig(T[L_full], rem * H)
-        carry1, E_M, F_M = _rkn_step(earth, r0c, carry, rem * H, *tail, drifts, tr)
-        outs.append(tuple(jnp.stack(y, axis=-1)[None] for y in (*carry, E_M, F_M, carry1[-1])))
+        drifts = tuple(d[..., 0, :] for d in _node_drifts(earth, r0, T[L_full:], rem * H))
+        trig = _node_trig(earth, tail[0], rem * H)
+        carry1, E_M, F_M = _rkn_step(earth, r0, carry, rem * H, *tail[1:], drifts, trig)
+        outs.append(jax.tree_util.tree_map(lambda x: x[None], (*carry, E_M, F_M, carry1[-1])))
         carry = carry1
-    carry = tuple(jnp.stack(c, axis=-1) for c in carry)
     nodes = jax.tree_util.tree_map(lambda *xs_: jnp.concatenate(xs_, axis=0), *outs)
     r_n, er_n, V_n, eV_n, G_n, E_M, F_M, G_1 = (jnp.moveaxis(x, 0, -2)[..., None, :] for x in nodes)
     tau_all = np.arange(1, m + 1) * H

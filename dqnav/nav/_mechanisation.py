@@ -35,6 +35,7 @@ from ._low_rate import (
     _gravitation_inertial,
     _intervals,
     _needs_halves,
+    _rot_z,
 )
 from ._state import NavState
 from ._trajectory import NavTrajectory
@@ -211,21 +212,11 @@ def _to_ecef(earth: Earth, t, r0, dr, dV, Lam):
     v_e = R_z(−ω t) (dV − ω ẑ × dr), no large terms cancelling; only the ECEF position's
     final sum rounds at |r0| (float32: half an ulp of 6.4e6 m, 0.25 m).
     """
-    # The rotation's cos and sin (and q_ei) per time, formed once and kept out of the
-    # whole-trajectory fusions below: fused, XLA:CPU evaluates them for every element.
-    wt = earth.rate * t
-    c, s, q_ei = jax.lax.optimization_barrier((jnp.cos(wt), jnp.sin(wt), axis_quaternion(-wt, 2)))
-    c, s = c[..., None], s[..., None]  # against the vectors' component axis
-    d_e = _rot_z_cs(dr, c, -s)
-    v_e = _rot_z_cs(dV, c, -s)
+    d_e = _rot_z(dr, -earth.rate * t)
+    v_e = _rot_z(dV, -earth.rate * t)
     v_e = v_e - earth.rate * jnp.stack([-d_e[..., 1], d_e[..., 0], jnp.zeros_like(d_e[..., 2])], -1)
+    q_ei = axis_quaternion(-earth.rate * t, 2)
     return r0[..., None, :] + d_e, v_e, qmul(q_ei, Lam)
-
-
-def _rot_z_cs(v, c, s):
-    """R_z v for vectors (..., 3), with c, s (..., 1) the cosine and sine of the angle."""
-    x, y = v[..., 0:1], v[..., 1:2]
-    return jnp.concatenate([c * x - s * y, s * x + c * y, v[..., 2:]], axis=-1)
 
 
 def _start_point(x0: NavState, dtype):
@@ -247,7 +238,8 @@ def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
     means = _cubic_means(W, 0.0, 1.0)
     # The start point at x0's own batch shape: the reference drift of every step and node
     # (_reference_drift, (..., L, m, 3)) is then formed once per start point, not once per
-    # trajectory of a batch broadcast from one x0 (bit for bit the same values).
+    # trajectory of a batch broadcast from one x0 (the same arithmetic; XLA fuses it
+    # differently: outputs moved by at most 1 ulp of |r|, measured on 1 000 × 2 000 steps).
     r0 = _start_point(x0, dtype)
     dr, dV, _ = _intervals(earth, r0, W, means, halves, H, m, 0, start)
 
