@@ -49,8 +49,12 @@ def _cubic_means(W, a: float, b: float, first: bool = True, last: bool = True):
     def row(nodes, l):
         """The mean over the step starting at window index l, by the cubic through nodes."""
         w = _lagrange_weights(np.asarray(nodes) - l, a, b)
+        # The stencil's rows sliced once as a block: in reverse mode each slice of W becomes
+        # a zero-padded array of W's whole shape (a block: one, not one per row and term).
+        lo_ = min(nodes)
+        Wn = W[..., lo_ : max(nodes) + 1, :]
         terms = [
-            float(wi * scale) * (W[..., i, :] - W[..., l, :])
+            float(wi * scale) * (Wn[..., i - lo_, :] - Wn[..., l - lo_, :])
             for i, wi in zip(nodes, w, strict=True)
             if wi and i != l
         ]
@@ -225,13 +229,20 @@ def _intervals(earth: Earth, r0, W, means, halves, H: float, m: int, n0, carry):
     #    Layout (..., L, m, 3): interval n, step l = n m + i (the tail interval zero-padded).
     L_full, rem = divmod(S, m)
     L = L_full + (rem > 0)
-    W_start = W[..., : L * m : m, :]  # (..., L, 3): W(T_n)
-    W_end = jnp.concatenate([W[..., m : L_full * m + 1 : m, :], W[..., S:, :]], axis=-2)[..., :L, :]
+    # W at the steps' starts and ends, each taken once from W into this layout (in reverse
+    # mode every slice of W is a zero-padded array of W's whole shape); the nodes' W(T_n)
+    # and W(T_n + M) are read from these two.
+    W_l = _by_interval(W[..., :S, :], L, m)  # W(t_l)
+    W_r = _by_interval(W[..., 1:, :], L, m)  # W(t_l + H)
+    W_start = W_l[..., 0, :]  # (..., L, 3): W(T_n)
+    W_end = jnp.concatenate(
+        [W_r[..., :L_full, m - 1, :]] + ([W_r[..., L_full:, rem - 1, :]] if rem else []), axis=-2
+    )
     dW_end = W_end - W_start
-    W_left = _by_interval(W[..., :S, :], L, m) - W_start[..., None, :]  # W(t_l) − W(T_n)
+    W_left = W_l - W_start[..., None, :]  # W(t_l) − W(T_n)
     c = _by_interval(means, L, m) + W_left
     Dcum = H * jnp.cumsum(c, axis=-2)  # D at the end of step i of each interval
-    dW = _by_interval(W[..., 1:, :], L, m) - W_start[..., None, :]
+    dW = W_r - W_start[..., None, :]
 
     sizes = [m] * L_full + ([rem] if rem else [])
 
