@@ -3,7 +3,9 @@
 Rows (ratios = pyins time / dqnav time, measured in this one run; > 1 means dqnav faster):
 
 1. one trajectory of ``--steps`` (default 10⁶) steps at 100 Hz: pyins' numba Integrator vs
-   ``navigate`` (k = 1, ξ = 1/12, the chain's ``method="chunked"``), jitted, compile excluded;
+   ``navigate`` (k = 1, ξ = 1/12, the chain's ``method="chunked"``), jitted, compile excluded,
+   returning every state's ECEF position, velocity and attitude (pyins returns its table of
+   every state);
 2. a Monte Carlo batch of ``--batch`` (default 1 000) trajectories of ``--mc-steps`` steps
    with independent sensor-noise realisations (white noise and Gauss–Markov bias
    instability on both triads, drawn by a vmapped ``sensor_noise``, timed separately), run
@@ -131,13 +133,18 @@ def main(argv=None):
     dth, dv = dth + np.asarray(n1), dv + np.asarray(n2)
     pyins_run(dth[:100], dv[:100])  # numba compile
     t_p = min(pyins_run(dth, dv) for _ in range(a.repeat))
-    one = jax.jit(lambda p, b: nav.navigate(ALG, p, b, DT, x0, earth=EARTH, method="chunked").ecef)
+
+    def one_run(p, b):  # every state's position, velocity and attitude, as pyins returns
+        tr = nav.navigate(ALG, p, b, DT, x0, earth=EARTH, method="chunked")
+        return tr.ecef, tr.velocity_ecef, tr.quaternion_eb
+
+    one = jax.jit(one_run)
     P, B = jnp.asarray(dth), jnp.asarray(dv)
     jax.block_until_ready(one(P, B))
     t_d = best(lambda: one(P, B), a.repeat)
     rows.append(
         {
-            "row": f"one trajectory, {steps} steps",
+            "row": f"one trajectory, {steps} steps, every state returned",
             "pyins s": f"{t_p:.3f}",
             "dqnav s": f"{t_d:.3f}",
             "ratio pyins/dqnav": f"{t_p / t_d:.2f}",

@@ -13,9 +13,11 @@ the attitude error alone.
     python experiments/nav_vs_pyins.py             # 1 h sine velocity 100 Hz, 10 min dynamics
     python experiments/nav_vs_pyins.py --quick     # 10 min and 1 min
     python experiments/nav_vs_pyins.py --analysis  # where the pyins-class differences come from
+    python experiments/nav_vs_pyins.py --phases    # high dynamics: 16 starts, 3 cases
 
 Writes experiments/results/nav_vs_pyins.{csv,md} (``--quick``: nav_vs_pyins_quick;
-``--analysis``: nav_vs_pyins_analysis.{csv,md}, see :func:`analysis`).
+``--analysis``: nav_vs_pyins_analysis.{csv,md}, see :func:`analysis`; ``--phases``:
+nav_vs_pyins_phases.{csv,md}, see :func:`phases`).
 """
 
 from __future__ import annotations
@@ -63,12 +65,29 @@ def sine_velocity(total_time: float, dt: float = 1e-2):
     )
 
 
-def high_dynamics(total_time: float, dt: float = 5e-3, *, heading0=60.0, roll_sign=1.0):
+def high_dynamics(
+    total_time: float,
+    dt: float = 5e-3,
+    *,
+    heading0=60.0,
+    roll_sign=1.0,
+    start_phase=0.0,
+    north_speed=10.0,
+):
     """Coning at 1.5 Hz (roll ±30°, pitch ±20°: peak rates ~280 °/s), heading swings of ±40°
     at 0.7 Hz, and a velocity oscillating on all axes: the algorithm error dominates.
-    (``heading0``, ``roll_sign``: variants of the same motion, for :func:`analysis` only.)"""
+    (``heading0``, ``roll_sign``: variants of the same motion, for :func:`analysis` only;
+    ``start_phase``: the motion started that many seconds into it, ``north_speed``: the mean
+    north velocity (the accelerations unchanged), for :func:`phases`.)"""
     t = np.arange(0, total_time, dt)
     w = 2 * np.pi
+    s = t + start_phase
+    rph_vel = _high_dynamics_profile(s, w, heading0, roll_sign, north_speed)
+    return pyins.sim.generate_imu(t, [45.0, 10.0, 300.0], *rph_vel, sensor_type="increment")
+
+
+def _high_dynamics_profile(t, w, heading0, roll_sign, north_speed):
+    """Roll, pitch, heading (degrees) and NED velocity (m/s) of the motion at the times t."""
     rph = np.column_stack(
         [
             roll_sign * 30 * np.sin(w * 1.5 * t),
@@ -77,9 +96,13 @@ def high_dynamics(total_time: float, dt: float = 5e-3, *, heading0=60.0, roll_si
         ]
     )
     vel = np.column_stack(
-        [10 + 3 * np.sin(w * 0.5 * t), 5 * np.cos(w * 0.3 * t), 0.5 * np.sin(w * 1.0 * t)]
+        [
+            north_speed + 3 * np.sin(w * 0.5 * t),
+            5 * np.cos(w * 0.3 * t),
+            0.5 * np.sin(w * 1.0 * t),
+        ]
     )
-    return pyins.sim.generate_imu(t, [45.0, 10.0, 300.0], rph, vel, sensor_type="increment")
+    return rph, vel
 
 
 def quaternion_eb(table):
@@ -252,16 +275,105 @@ def analysis(t_hd: float = 600.0, t_rates: float = 20.0):
     return out
 
 
+PERIOD = 10.0  # s: the high-dynamics motion repeats (1.5, 0.7, 0.5, 0.3, 1.0 Hz)
+#: phases()' cases: (label, mean north velocity m/s, seconds of simulated motion dropped
+#: before the navigators start)
+CASES = (
+    ("northbound (table)", 10.0, 0.0),
+    ("southbound", -10.0, 0.0),
+    ("northbound, started 1 s into the simulated motion", 10.0, 1.0),
+)
+
+
+def high_dynamics_inside(t_hd: float, start_phase: float, pad: float, dt=5e-3, **options):
+    """:func:`high_dynamics` over [start − pad, start + t_hd], its first ``pad`` s dropped.
+
+    With ``pad`` > 0 the navigators start inside the simulated motion: their history row is
+    the true increment of the interval before the start (not the simulator's duplicate of
+    the first row), and the start is away from the ends of the simulator's splines.
+    """
+    drop = int(round(pad / dt))
+    ref, imu = high_dynamics(t_hd + pad, dt, start_phase=start_phase - pad, **options)
+    return ref.iloc[drop:], imu.iloc[drop:]
+
+
+def phases(t_hd: float = 600.0, n: int = 16):
+    """The high-dynamics comparison over ``n`` start phases of the motion, in three cases.
+
+    The motion of the table started 0, 10/n, … s into its 10 s period (every start phase of
+    its five frequencies once), ``t_hd`` s at 200 Hz each, navigated by pyins and by dqnav
+    with pyins' class of algorithm (and the k = 2 one): the maximum errors per start, and
+    per quantity how often dqnav is no worse than pyins, the RMS over the starts and the
+    median and smallest ratio. The cases (:data:`CASES`): as in the table (mean velocity
+    10 m/s north, navigation from the simulator's first row); southbound (mean −10 m/s
+    north: the body's rotation and every acceleration the same, pyins' 133 m vertical
+    error turning its latitude rate the other way); and northbound with the navigators
+    started 1 s into the simulated motion (:func:`high_dynamics_inside`: a true history
+    row, away from the splines' ends). Written because on the table's own start dqnav's
+    pyins-class north error is 6 % larger than pyins' (docs/navigation.md): this asks what
+    that depends on.
+    """
+    names = ("pyins class: k=1, xi=1/12 (1,0,0,-1)", "k=2 (1,0,2,1), 2mu2-3k mu1=0")
+    out = []
+    for direction, speed, pad in CASES:
+        p_max, d_max = [], {name: [] for name in names}
+        for j in range(n):
+            t0 = PERIOD * j / n
+            ref, imu = high_dynamics_inside(t_hd, t0, pad, north_speed=speed)
+            p_traj, _ = run_pyins(ref, imu)
+            for name in names:
+                d_traj, idx, _ = run_dqnav(ALGORITHMS[name], ref, imu)
+                d_max[name].append(differences(d_traj, ref, idx).abs().max().to_numpy())
+                if name == names[0]:
+                    p_max.append(differences(p_traj.iloc[idx], ref, idx).abs().max().to_numpy())
+                for c, col in enumerate(COLUMNS):
+                    p, d = p_max[-1][c], d_max[name][-1][c]
+                    out.append(
+                        {
+                            "case": f"{direction}, start {t0:.3f} s",
+                            "algorithm": name,
+                            "quantity": col,
+                            "pyins max": f"{p:.4e}",
+                            "dqnav max": f"{d:.4e}",
+                            "dqnav no worse": "yes" if d <= p else "no",
+                            "ratio pyins/dqnav (summary: median)": f"{p / d:.4g}",
+                            "min ratio": "-",
+                        }
+                    )
+            print(f"{direction}, start {t0:.3f} s done", flush=True)
+        P = np.array(p_max)
+        for name in names:
+            D = np.array(d_max[name])
+            for c, col in enumerate(COLUMNS):
+                r = P[:, c] / D[:, c]
+                out.append(
+                    {
+                        "case": f"{direction}: summary over {n} starts",
+                        "algorithm": name,
+                        "quantity": col,
+                        "pyins max": f"RMS {np.sqrt(np.mean(P[:, c] ** 2)):.4e}",
+                        "dqnav max": f"RMS {np.sqrt(np.mean(D[:, c] ** 2)):.4e}",
+                        "dqnav no worse": f"{int(np.sum(D[:, c] <= P[:, c]))} of {n}",
+                        "ratio pyins/dqnav (summary: median)": f"{np.median(r):.4g}",
+                        "min ratio": f"{np.min(r):.4g}",
+                    }
+                )
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         "--quick", action="store_true", help="10 min and 1 min instead of 1 h and 10 min"
     )
     ap.add_argument("--analysis", action="store_true", help="see analysis()")
+    ap.add_argument("--phases", action="store_true", help="see phases()")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     if args.analysis:
         rows, stem = analysis(), "nav_vs_pyins_analysis"
+    elif args.phases:
+        rows, stem = phases(), "nav_vs_pyins_phases"
     else:
         t_sine, t_hd = (600.0, 60.0) if args.quick else (3600.0, 600.0)
         rows = []
