@@ -186,17 +186,18 @@ def _rkn_step(earth: Earth, r0, carry, M, D_mid, D_end, dW_end, drifts, trig):
     dr, er, dV, eV, G0 = carry
     h = 0.5 * M
     c_h, c_M, cv_M = drifts
-    trig = {h: trig[:2], M: trig[2:]}
+    cos_h, sin_h, cos_M, sin_M = trig
     base = lambda tau, c: dr + (dV * tau + c)  # noqa: E731
-    g = lambda tau, pos: _gravitation_cs(earth, r0, pos, *trig[tau])  # noqa: E731
-    G2 = g(h, base(h, c_h) + D_mid)
-    G3 = g(h, base(h, c_h) + (D_mid + 0.25 * M * M * G0))
-    G4 = g(M, base(M, c_M) + (D_end + 0.5 * M * M * G2))
+    g_h = lambda pos: _gravitation_cs(earth, r0, pos, cos_h, sin_h)  # noqa: E731  (at T + M/2)
+    g_M = lambda pos: _gravitation_cs(earth, r0, pos, cos_M, sin_M)  # noqa: E731  (at T + M)
+    G2 = g_h(base(h, c_h) + D_mid)
+    G3 = g_h(base(h, c_h) + (D_mid + 0.25 * M * M * G0))
+    G4 = g_M(base(M, c_M) + (D_end + 0.5 * M * M * G2))
     E_M = M * M / 6.0 * (G0 + G2 + G3)
     F_M = M / 6.0 * (G0 + 2.0 * G2 + 2.0 * G3 + G4)
     dr1, er1 = _two_sum(dr, (dV * M + c_M) + (D_end + E_M) + (er + eV * M))
     dV1, eV1 = _two_sum(dV, (dW_end + F_M) + (cv_M + eV))
-    G1 = g(M, dr1)
+    G1 = g_M(dr1)
     return (dr1, er1, dV1, eV1, G1), E_M, F_M
 
 
