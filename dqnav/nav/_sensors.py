@@ -72,7 +72,8 @@ def _apply3(m, x):
     elementwise pass over the rows (an einsum is a separate matrix-product pass over the
     whole (..., n, 3) array, ~10 ms for 1 000 × 2 000 rows).
     """
-    return sum(m[..., None, :, j] * x[..., j : j + 1] for j in range(3))
+    col = lambda j: m[..., None, :, j] * x[..., j : j + 1]  # noqa: E731
+    return col(0) + col(1) + col(2)
 
 
 def _inverse3(m):
