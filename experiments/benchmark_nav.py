@@ -101,6 +101,12 @@ def pyins_run(dth, dv):
     return time.perf_counter() - t0
 
 
+def every_state(tr):
+    """Every state's ECEF position, velocity and attitude quaternion: what pyins' Integrator
+    returns too (its table of lat, lon, alt, VN, VE, VD, roll, pitch, heading per step)."""
+    return tr.ecef, tr.velocity_ecef, tr.quaternion_eb
+
+
 def best(fn, repeat):
     times = []
     for _ in range(repeat):
@@ -134,11 +140,9 @@ def main(argv=None):
     pyins_run(dth[:100], dv[:100])  # numba compile
     t_p = min(pyins_run(dth, dv) for _ in range(a.repeat))
 
-    def one_run(p, b):  # every state's position, velocity and attitude, as pyins returns
-        tr = nav.navigate(ALG, p, b, DT, x0, earth=EARTH, method="chunked")
-        return tr.ecef, tr.velocity_ecef, tr.quaternion_eb
-
-    one = jax.jit(one_run)
+    one = jax.jit(
+        lambda p, b: every_state(nav.navigate(ALG, p, b, DT, x0, earth=EARTH, method="chunked"))
+    )
     P, B = jnp.asarray(dth), jnp.asarray(dv)
     jax.block_until_ready(one(P, B))
     t_d = best(lambda: one(P, B), a.repeat)
@@ -159,12 +163,16 @@ def main(argv=None):
     t_noise = best(lambda: draw(keys), a.repeat)
     n_g, n_a = draw(keys)
 
-    def mc(n_g, n_a, gyro_bias, accel_bias, **options):
+    def mc_trajectories(n_g, n_a, gyro_bias, accel_bias, **options):
         # navigate is batched over leading axes: one call runs the whole batch (jax.vmap of
         # it gives the same result).
         errs = nav.sensor_errors(gyro_bias=gyro_bias, accel_bias=accel_bias)
-        tr = nav.navigate(ALG, w + n_g, f + n_a, DT, x0, earth=EARTH, sensor_errors=errs, **options)
-        return tr.ecef[..., -1, :] - x0.ecef
+        return nav.navigate(
+            ALG, w + n_g, f + n_a, DT, x0, earth=EARTH, sensor_errors=errs, **options
+        )
+
+    def mc(*args, **options):  # the final position errors, the Monte Carlo statistic
+        return mc_trajectories(*args, **options).ecef[..., -1, :] - x0.ecef
 
     fwd = jax.jit(mc)
     zb = jnp.zeros(3)
@@ -186,15 +194,9 @@ def main(argv=None):
         }
     )
 
-    # The same batch returning every state (position, velocity, attitude), as pyins'
-    # Integrator does (its table of lat, lon, alt, VN, VE, VD, roll, pitch, heading per
-    # step): the row above lets XLA drop what the final positions do not need.
-    def mc_whole(n_g, n_a, gyro_bias, accel_bias):
-        errs = nav.sensor_errors(gyro_bias=gyro_bias, accel_bias=accel_bias)
-        tr = nav.navigate(ALG, w + n_g, f + n_a, DT, x0, earth=EARTH, sensor_errors=errs)
-        return tr.ecef, tr.velocity_ecef, tr.quaternion_eb
-
-    whole = jax.jit(mc_whole)
+    # The same batch returning every state, as pyins' Integrator does: the row above lets
+    # XLA drop what the final positions do not need.
+    whole = jax.jit(lambda *args: every_state(mc_trajectories(*args)))
     jax.block_until_ready(whole(n_g, n_a, zb, zb))
     t_whole = best(lambda: whole(n_g, n_a, zb, zb), a.repeat)
     rows.append(
