@@ -279,19 +279,19 @@ def _intervals(earth: Earth, r0, W, means, halves, H: float, m: int, n0, carry):
         carry1, E_M, F_M = _rkn_step(earth, r0, carry, m * H, dmid, dend, dwend, drifts, trig)
         return carry1, (*carry, E_M, F_M, carry1[-1])
 
-    drifts = _node_drifts(earth, r0, T[:L_full], m * H)
-    xs = (T, node_first(D_mid), node_first(D_end), node_first(dW_end))
-    xs_full = jax.tree_util.tree_map(lambda x: x[:L_full], xs) + (tuple(map(node_first, drifts)),)
-    xs_full = (_node_trig(earth, xs_full[0], m * H), *xs_full[1:])
+    xs = tuple(map(node_first, (D_mid, D_end, dW_end)))
     outs = []
     if L_full:
-        carry, ys = jax.lax.scan(body, carry, xs_full)
+        drifts = tuple(map(node_first, _node_drifts(earth, r0, T[:L_full], m * H)))
+        trig = _node_trig(earth, T[:L_full], m * H)
+        full = tuple(x[:L_full] for x in xs)
+        carry, ys = jax.lax.scan(body, carry, (trig, *full, drifts))
         outs.append(ys)
     if rem:
-        tail = jax.tree_util.tree_map(lambda x: x[L_full], xs)
+        tail = tuple(x[L_full] for x in xs)
         drifts = tuple(d[..., 0, :] for d in _node_drifts(earth, r0, T[L_full:], rem * H))
-        trig = _node_trig(earth, tail[0], rem * H)
-        carry1, E_M, F_M = _rkn_step(earth, r0, carry, rem * H, *tail[1:], drifts, trig)
+        trig = _node_trig(earth, T[L_full], rem * H)
+        carry1, E_M, F_M = _rkn_step(earth, r0, carry, rem * H, *tail, drifts, trig)
         outs.append(jax.tree_util.tree_map(lambda x: x[None], (*carry, E_M, F_M, carry1[-1])))
         carry = carry1
     nodes = jax.tree_util.tree_map(lambda *xs_: jnp.concatenate(xs_, axis=0), *outs)

@@ -236,20 +236,20 @@ def _run(static, leaves, dtheta, dv, x0, sensor_errors, batch, adjoint=None):
     halves = _cubic_means(W, 0.0, 0.5) if _needs_halves(N, m) else None
     start = _inertial_start(earth, r0, v0)
     means = _cubic_means(W, 0.0, 1.0)
-    # The start point at x0's own batch shape: the reference drift of every step and node
+    # The start point (r0) at x0's own batch shape: the reference drift of every step and node
     # (_reference_drift, (..., L, m, 3)) is then formed once per start point, not once per
     # trajectory of a batch broadcast from one x0 (the same arithmetic; XLA fuses it
     # differently: outputs moved by at most 1 ulp of |r|, measured on 1 000 × 2 000 steps).
-    r0 = _start_point(x0, dtype)
-    dr, dV, _ = _intervals(earth, r0, W, means, halves, H, m, 0, start)
+    origin = _start_point(x0, dtype)
+    dr, dV, _ = _intervals(earth, origin, W, means, halves, H, m, 0, start)
 
     # State 0 and states 1 … N to ECEF separately, joined at the end: each output is then
     # written once, not dr and dV copied into (N + 1)-row arrays first.
     t = jnp.arange(N + 1, dtype=dtype) * H
     head = _to_ecef(
-        earth, t[:1], r0, start[0][..., None, :], start[2][..., None, :], Lam[..., :1, :]
+        earth, t[:1], origin, start[0][..., None, :], start[2][..., None, :], Lam[..., :1, :]
     )
-    rest = _to_ecef(earth, t[1:], r0, dr, dV, Lam[..., 1:, :])
+    rest = _to_ecef(earth, t[1:], origin, dr, dV, Lam[..., 1:, :])
     return (t, *(jnp.concatenate(pair, axis=-2) for pair in zip(head, rest, strict=True)))
 
 
