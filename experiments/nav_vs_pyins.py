@@ -81,28 +81,22 @@ def high_dynamics(
     north velocity (the accelerations unchanged), for :func:`phases`.)"""
     t = np.arange(0, total_time, dt)
     w = 2 * np.pi
-    s = t + start_phase
-    rph_vel = _high_dynamics_profile(s, w, heading0, roll_sign, north_speed)
-    return pyins.sim.generate_imu(t, [45.0, 10.0, 300.0], *rph_vel, sensor_type="increment")
-
-
-def _high_dynamics_profile(t, w, heading0, roll_sign, north_speed):
-    """Roll, pitch, heading (degrees) and NED velocity (m/s) of the motion at the times t."""
+    s = t + start_phase  # the motion's own time
     rph = np.column_stack(
         [
-            roll_sign * 30 * np.sin(w * 1.5 * t),
-            20 * np.cos(w * 1.5 * t),
-            heading0 + 40 * np.sin(w * 0.7 * t),
+            roll_sign * 30 * np.sin(w * 1.5 * s),
+            20 * np.cos(w * 1.5 * s),
+            heading0 + 40 * np.sin(w * 0.7 * s),
         ]
     )
     vel = np.column_stack(
         [
-            north_speed + 3 * np.sin(w * 0.5 * t),
-            5 * np.cos(w * 0.3 * t),
-            0.5 * np.sin(w * 1.0 * t),
+            north_speed + 3 * np.sin(w * 0.5 * s),
+            5 * np.cos(w * 0.3 * s),
+            0.5 * np.sin(w * 1.0 * s),
         ]
     )
-    return rph, vel
+    return pyins.sim.generate_imu(t, [45.0, 10.0, 300.0], rph, vel, sensor_type="increment")
 
 
 def quaternion_eb(table):
@@ -316,18 +310,18 @@ def phases(t_hd: float = 600.0, n: int = 16):
     names = ("pyins class: k=1, xi=1/12 (1,0,0,-1)", "k=2 (1,0,2,1), 2mu2-3k mu1=0")
     out = []
     for direction, speed, pad in CASES:
-        p_max, d_max = [], {name: [] for name in names}
+        p_max, d_max = ({name: [] for name in names} for _ in range(2))
         for j in range(n):
             t0 = PERIOD * j / n
             ref, imu = high_dynamics_inside(t_hd, t0, pad, north_speed=speed)
             p_traj, _ = run_pyins(ref, imu)
             for name in names:
                 d_traj, idx, _ = run_dqnav(ALGORITHMS[name], ref, imu)
+                # both at the algorithm's state times (k = 2: every second sample)
                 d_max[name].append(differences(d_traj, ref, idx).abs().max().to_numpy())
-                if name == names[0]:
-                    p_max.append(differences(p_traj.iloc[idx], ref, idx).abs().max().to_numpy())
+                p_max[name].append(differences(p_traj.iloc[idx], ref, idx).abs().max().to_numpy())
                 for c, col in enumerate(COLUMNS):
-                    p, d = p_max[-1][c], d_max[name][-1][c]
+                    p, d = p_max[name][-1][c], d_max[name][-1][c]
                     out.append(
                         {
                             "case": f"{direction}, start {t0:.3f} s",
@@ -341,9 +335,8 @@ def phases(t_hd: float = 600.0, n: int = 16):
                         }
                     )
             print(f"{direction}, start {t0:.3f} s done", flush=True)
-        P = np.array(p_max)
         for name in names:
-            D = np.array(d_max[name])
+            P, D = np.array(p_max[name]), np.array(d_max[name])
             for c, col in enumerate(COLUMNS):
                 r = P[:, c] / D[:, c]
                 out.append(
