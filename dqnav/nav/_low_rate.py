@@ -182,23 +182,62 @@ def _rkn_step(earth: Earth, r0, carry, M, D_mid, D_end, dW_end, drifts, trig):
     :func:`_reference_drift`), G0 the inertial gravitation at the node; ``drifts`` the
     node's :func:`_node_drifts`; ``trig`` the cos and sin of ω (T + M/2) and ω (T + M)
     (:func:`_node_trig`).
+
+    The four gravitations are evaluated two at a time, G2 with G3 (both at T + M/2, from the
+    carry alone) and G4 with the next node's G1 (both at T + M; G1 needs G2 and G3, G4
+    only G2): each pair is one evaluation on a (..., 2, 3) stack, the same arithmetic
+    element by element, in half the sequential operations (inside the low-rate loop every
+    operation is a separate kernel launch on a few numbers: the one-trajectory run's
+    cost is their count).
     """
     dr, er, dV, eV, G0 = carry
     h = 0.5 * M
     c_h, c_M, cv_M = drifts
-    cos_h, sin_h, cos_M, sin_M = trig
-    base = lambda tau, c: dr + (dV * tau + c)  # noqa: E731
-    g_h = lambda pos: _gravitation_cs(earth, r0, pos, cos_h, sin_h)  # noqa: E731  (at T + M/2)
-    g_M = lambda pos: _gravitation_cs(earth, r0, pos, cos_M, sin_M)  # noqa: E731  (at T + M)
-    G2 = g_h(base(h, c_h) + D_mid)
-    G3 = g_h(base(h, c_h) + (D_mid + 0.25 * M * M * G0))
-    G4 = g_M(base(M, c_M) + (D_end + 0.5 * M * M * G2))
+    # the pair axis: trig (...) against the stacked positions' (..., 2)
+    cos_h, sin_h, cos_M, sin_M = (jnp.asarray(x)[..., None] for x in trig)
+    base_h = dr + (dV * h + c_h)
+    base_M = dr + (dV * M + c_M)
+    origin = r0[..., None, :]
+    pair = lambda a, b: jnp.stack([a, b], axis=-2)  # noqa: E731
+    G2, G3 = _unpair(
+        _gravitation_cs(
+            earth, origin, pair(base_h + D_mid, base_h + (D_mid + 0.25 * M * M * G0)), cos_h, sin_h
+        )
+    )
     E_M = M * M / 6.0 * (G0 + G2 + G3)
-    F_M = M / 6.0 * (G0 + 2.0 * G2 + 2.0 * G3 + G4)
     dr1, er1 = _two_sum(dr, (dV * M + c_M) + (D_end + E_M) + (er + eV * M))
+    G4, G1 = _unpair(
+        _gravitation_cs(earth, origin, pair(base_M + (D_end + 0.5 * M * M * G2), dr1), cos_M, sin_M)
+    )
+    F_M = M / 6.0 * (G0 + 2.0 * G2 + 2.0 * G3 + G4)
     dV1, eV1 = _two_sum(dV, (dW_end + F_M) + (cv_M + eV))
-    G1 = g_M(dr1)
     return (dr1, er1, dV1, eV1, G1), E_M, F_M
+
+
+def _sequential(step, packed, xs):
+    """``step(packed, xs)`` as a branch of a ``lax.cond`` on ``packed`` being finite (a
+    non-finite state gives NaN, as the step's arithmetic would).
+
+    Why: XLA:CPU runs the operations of a loop body one after another only when they form
+    a chain, number at most 8, or all touch at most 512 bytes; otherwise every iteration
+    pays for its asynchronous scheduler (heap state, atomic counters: about 30 ns an
+    operation). The RKN step is a few dozen small operations with parallel branches, and
+    the loop body also writes the (L, …) output: each iteration paid about 1 µs. In a
+    branch of a conditional the step's operations of one trajectory touch only its own few
+    numbers (a sequential executor of their own) and the loop body is a handful of operations; the
+    low-rate stage of one 10⁶-step trajectory takes 0.06 s instead of 0.19 s (this 2-core
+    host; docs/performance.md), the same arithmetic.
+    """
+    ok = jnp.all(jnp.isfinite(packed))
+    nan = lambda packed, xs: jax.tree_util.tree_map(  # noqa: E731
+        lambda a: jnp.full(a.shape, jnp.nan, a.dtype), jax.eval_shape(step, packed, xs)
+    )
+    return jax.lax.cond(ok, step, nan, packed, xs)
+
+
+def _unpair(x):
+    """The two rows of a (..., 2, 3) stack."""
+    return x[..., 0, :], x[..., 1, :]
 
 
 def _node_trig(earth: Earth, T, M):
@@ -274,28 +313,67 @@ def intervals(earth: Earth, r0, W, means, halves, H: float, m: int, n0, carry):
     T = (n0 + jnp.arange(L)).astype(dtype) * (m * H)
     node_first = lambda x: jnp.moveaxis(x, -2, 0)  # noqa: E731
 
-    def body(carry, xs):
-        trig, dmid, dend, dwend, drifts = xs
-        carry1, E_M, F_M = _rkn_step(earth, r0, carry, m * H, dmid, dend, dwend, drifts, trig)
-        return carry1, (*carry, E_M, F_M, carry1[-1])
+    # The scan's carry and its per-node output each one stacked array, (..., 5, 3) and
+    # (..., 7, 3): one buffer update per node instead of one per vector (each a kernel
+    # launch inside the sequential loop). The output holds the node's end values (the
+    # carry after the step) and E_M, F_M; the nodes' start values are the previous row's.
+    def stacked(carry1, E_M, F_M):
+        new = jnp.stack(carry1, axis=-2)
+        return new, jnp.concatenate([new, E_M[..., None, :], F_M[..., None, :]], axis=-2)
 
+    batch = W.shape[:-2]
+
+    def pack(trig, dmid, dend, dwend, drifts):
+        """A node's inputs as one array (L, *batch, 22), node first: one read per node."""
+        lead = dmid.shape[:1]
+        t = jnp.stack(trig, axis=-1)
+
+        def full(x):  # (L, *b, d), b a trailing part of the batch (r0's) → (L, *batch, d)
+            x = x.reshape(lead + (1,) * (len(batch) + 2 - x.ndim) + x.shape[1:])
+            return jnp.broadcast_to(x, lead + batch + x.shape[-1:])
+
+        return jnp.concatenate([full(x) for x in (t, dmid, dend, dwend, *drifts)], -1)
+
+    def unpack(x):
+        trig = tuple(x[..., i] for i in range(4))
+        dmid, dend, dwend, c_h, c_M, cv_M = (x[..., 4 + 3 * i : 7 + 3 * i] for i in range(6))
+        return trig, dmid, dend, dwend, (c_h, c_M, cv_M)
+
+    def step(size):
+        def run(packed, x):
+            trig, dmid, dend, dwend, drifts = unpack(x)
+            carry = tuple(packed[..., i, :] for i in range(5))
+            return stacked(*_rkn_step(earth, r0, carry, size * H, dmid, dend, dwend, drifts, trig))
+
+        return run
+
+    packed0 = jnp.stack(jnp.broadcast_arrays(*carry), axis=-2)
     xs = tuple(map(node_first, (D_mid, D_end, dW_end)))
     outs = []
+    packed = packed0
     if L_full:
         drifts = tuple(map(node_first, _node_drifts(earth, r0, T[:L_full], m * H)))
         trig = _node_trig(earth, T[:L_full], m * H)
-        full = tuple(x[:L_full] for x in xs)
-        carry, ys = jax.lax.scan(body, carry, (trig, *full, drifts))
+        full = pack(trig, *(x[:L_full] for x in xs), drifts)
+        packed, ys = jax.lax.scan(lambda c, x: _sequential(step(m), c, x), packed, full)
         outs.append(ys)
     if rem:
-        tail = tuple(x[L_full] for x in xs)
-        drifts = tuple(d[..., 0, :] for d in _node_drifts(earth, r0, T[L_full:], rem * H))
-        trig = _node_trig(earth, T[L_full], rem * H)
-        carry1, E_M, F_M = _rkn_step(earth, r0, carry, rem * H, *tail, drifts, trig)
-        outs.append(jax.tree_util.tree_map(lambda x: x[None], (*carry, E_M, F_M, carry1[-1])))
-        carry = carry1
-    nodes = jax.tree_util.tree_map(lambda *xs_: jnp.concatenate(xs_, axis=0), *outs)
-    r_n, er_n, V_n, eV_n, G_n, E_M, F_M, G_1 = (jnp.moveaxis(x, 0, -2)[..., None, :] for x in nodes)
+        drifts = tuple(d[..., :1, :] for d in _node_drifts(earth, r0, T[L_full:], rem * H))
+        trig = _node_trig(earth, T[L_full:], rem * H)
+        tail = pack(trig, *(x[L_full:] for x in xs), tuple(map(node_first, drifts)))[0]
+        packed, ys = step(rem)(packed, tail)
+        outs.append(ys[None])
+    carry = tuple(packed[..., i, :] for i in range(5))
+    ends = jnp.moveaxis(jnp.concatenate(outs, axis=0), 0, -3)  # (..., L, 7, 3)
+    starts = jnp.concatenate(
+        [
+            jnp.broadcast_to(packed0, ends.shape[:-3] + packed0.shape[-2:])[..., None, :, :],
+            ends[..., :-1, :5, :],
+        ],
+        axis=-3,
+    )  # (..., L, 5, 3): the carry at each node
+    r_n, er_n, V_n, eV_n, G_n = (starts[..., i, :][..., None, :] for i in range(5))
+    G_1, E_M, F_M = (ends[..., i, :][..., None, :] for i in (4, 5, 6))
     tau_all = np.arange(1, m + 1) * H
     c_r, c_v = _reference_drift(earth, r0, T, tau_all)  # (..., L, m, 3)
 
