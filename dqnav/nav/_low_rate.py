@@ -99,10 +99,10 @@ def _hermite(s):
 # ------------------------------------------------------------------------------- frames
 def rot_z(v, angle):
     """R_z(angle) v for vectors (..., 3), angle broadcasting against v[..., 0]."""
-    return _rot_z_cs(v, jnp.cos(angle), jnp.sin(angle))
+    return rot_z_cs(v, jnp.cos(angle), jnp.sin(angle))
 
 
-def _rot_z_cs(v, c, s):
+def rot_z_cs(v, c, s):
     """R_z v for vectors (..., 3), c and s the cosine and sine of the angle."""
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     xr, yr = c * x - s * y, s * x + c * y
@@ -128,7 +128,7 @@ def _gravitation_cs(earth: Earth, r0, dr, c, s):
     batch-wide fusions and evaluates them for every trajectory (about a sixth of the
     low-rate part's time on a 1 000 × 2 000-step batch).
     """
-    return _rot_z_cs(earth.gravitation_at(r0 + _rot_z_cs(dr, c, -s)), c, s)
+    return rot_z_cs(earth.gravitation_at(r0 + rot_z_cs(dr, c, -s)), c, s)
 
 
 def _rotation_defects(rate: float, tau):

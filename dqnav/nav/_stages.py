@@ -15,10 +15,8 @@ from .._algorithm import check_algorithm
 from .._checks import check_int
 from .._integrate import check_increments as _check_increments
 from .._integrate import integrate_checked
-from .._quaternion import qmul
 from ._earth import Earth
-from ._frames import axis_quaternion
-from ._low_rate import default_gravity_every, gravitation_inertial, rot_z
+from ._low_rate import default_gravity_every, gravitation_inertial, rot_z_cs
 from ._state import NavState
 from ._validate import check_positive_scalar
 
@@ -92,13 +90,19 @@ def to_ecef(earth: Earth, t, r0, dr, dV, Lam):
 
     With r_i = ρ + dr, V_i = ρ̇ + dV (ρ(t) = R_z(ω t) r0): r_e = r0 + R_z(−ω t) dr and
     v_e = R_z(−ω t) (dV − ω ẑ × dr), no large terms cancelling; only the ECEF position's
-    final sum rounds at |r0| (float32: half an ulp of 6.4e6 m, 0.25 m).
+    final sum rounds at |r0| (float32: half an ulp of 6.4e6 m, 0.25 m). q_eb = q_z(−ω t) ∘ Λ
+    written out on the components (q_z has two zero ones). One sine and one cosine per
+    step, of the half angle: cos ωt = 1 − 2 sin²(ωt/2), sin ωt = 2 sin(ωt/2) cos(ωt/2).
     """
-    d_e = rot_z(dr, -earth.rate * t)
-    v_e = rot_z(dV, -earth.rate * t)
+    half = -0.5 * earth.rate * t
+    ch, sh = jnp.cos(half), jnp.sin(half)
+    c, s = 1.0 - 2.0 * sh * sh, 2.0 * sh * ch  # cos and sin of −ω t
+    d_e = rot_z_cs(dr, c, s)
+    v_e = rot_z_cs(dV, c, s)
     v_e = v_e - earth.rate * jnp.stack([-d_e[..., 1], d_e[..., 0], jnp.zeros_like(d_e[..., 2])], -1)
-    q_ei = axis_quaternion(-earth.rate * t, 2)
-    return r0[..., None, :] + d_e, v_e, qmul(q_ei, Lam)
+    w, x, y, z = (Lam[..., i] for i in range(4))
+    q_eb = jnp.stack([ch * w - sh * z, ch * x - sh * y, ch * y + sh * x, ch * z + sh * w], -1)
+    return r0[..., None, :] + d_e, v_e, q_eb
 
 
 def start_point(x0: NavState, dtype):
