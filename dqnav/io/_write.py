@@ -156,7 +156,10 @@ class TableWriter:
         if self.npz:
             self._parts.append(rows)
         else:
-            np.savetxt(self._f, rows, fmt="%.17g", delimiter=",")
+            # np.savetxt's text (%.17g, comma-separated) in one % over the block: the
+            # per-row Python loop was a fifth of the writing time.
+            line = ",".join(["%.17g"] * rows.shape[1]) + "\n"
+            self._f.write((line * len(rows)) % tuple(rows.ravel().tolist()))
         self.rows += len(rows)
 
     def __exit__(self, *exc):
