@@ -21,7 +21,7 @@ from .. import units
 from .._checks import check_int
 from ._errors import LogError
 from ._text import TextTable
-from ._write import atomic_output
+from ._write import atomic_output, format_rows
 
 __all__ = [
     "KfGinsConfig",
@@ -459,7 +459,7 @@ class KfGinsWriter:
                 raise ValueError(f"{name} of row {i} is not finite: nothing is written")
             cols.append(np.asarray(conv(a), dtype=np.float64).reshape(m, width))
         rows = np.hstack(cols) if cols else np.zeros((0, _NCOLS[self.kind]))
-        np.savetxt(self._f, rows, fmt=FORMAT, delimiter="", newline="\n")
+        self._f.write(format_rows(rows, FORMAT, ""))
         self.rows += m
 
     def __exit__(self, *exc):

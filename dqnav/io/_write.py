@@ -21,7 +21,13 @@ import stat
 
 import numpy as np
 
-__all__ = ["atomic_output", "TableWriter", "remove_partial_outputs", "partial_outputs"]
+__all__ = [
+    "atomic_output",
+    "TableWriter",
+    "format_rows",
+    "remove_partial_outputs",
+    "partial_outputs",
+]
 
 _PARTIAL: set[str] = set()  # temporary files created and not yet renamed or removed
 
@@ -116,6 +122,15 @@ def atomic_output(path, mode: str = "w"):
             _PARTIAL.discard(tmp)
 
 
+def format_rows(rows, fmt: str, delimiter: str) -> str:
+    """The text ``np.savetxt(f, rows, fmt=fmt, delimiter=delimiter)`` writes (``fmt`` one
+    %-specifier for every value, a newline after each row), formatted by one % over the
+    whole block: savetxt's per-row Python loop was a fifth of the writing time."""
+    rows = np.asarray(rows, dtype=np.float64)
+    line = delimiter.join([fmt] * rows.shape[1]) + "\n"
+    return (line * rows.shape[0]) % tuple(rows.ravel().tolist())
+
+
 class TableWriter:
     """Rows streamed to ``path`` (``.csv``: written as they come; ``.npz``: gathered, saved at
     the end), atomically. Use as a context manager; :meth:`write` takes (m, ncols) rows.
@@ -156,10 +171,7 @@ class TableWriter:
         if self.npz:
             self._parts.append(rows)
         else:
-            # np.savetxt's text (%.17g, comma-separated) in one % over the block: the
-            # per-row Python loop was a fifth of the writing time.
-            line = ",".join(["%.17g"] * rows.shape[1]) + "\n"
-            self._f.write((line * len(rows)) % tuple(rows.ravel().tolist()))
+            self._f.write(format_rows(rows, "%.17g", ","))
         self.rows += len(rows)
 
     def __exit__(self, *exc):
