@@ -198,17 +198,14 @@ def _rkn_step(earth: Earth, r0, carry, M, D_mid, D_end, dW_end, drifts, trig):
     base_h = dr + (dV * h + c_h)
     base_M = dr + (dV * M + c_M)
     origin = r0[..., None, :]
-    pair = lambda a, b: jnp.stack([a, b], axis=-2)  # noqa: E731
-    G2, G3 = _unpair(
-        _gravitation_cs(
-            earth, origin, pair(base_h + D_mid, base_h + (D_mid + 0.25 * M * M * G0)), cos_h, sin_h
-        )
-    )
+
+    def g_pair(a, b, cos, sin):  # the gravitations at a and b, one evaluation on their stack
+        return _rows(_gravitation_cs(earth, origin, jnp.stack([a, b], axis=-2), cos, sin), 2)
+
+    G2, G3 = g_pair(base_h + D_mid, base_h + (D_mid + 0.25 * M * M * G0), cos_h, sin_h)
     E_M = M * M / 6.0 * (G0 + G2 + G3)
     dr1, er1 = _two_sum(dr, (dV * M + c_M) + (D_end + E_M) + (er + eV * M))
-    G4, G1 = _unpair(
-        _gravitation_cs(earth, origin, pair(base_M + (D_end + 0.5 * M * M * G2), dr1), cos_M, sin_M)
-    )
+    G4, G1 = g_pair(base_M + (D_end + 0.5 * M * M * G2), dr1, cos_M, sin_M)
     F_M = M / 6.0 * (G0 + 2.0 * G2 + 2.0 * G3 + G4)
     dV1, eV1 = _two_sum(dV, (dW_end + F_M) + (cv_M + eV))
     return (dr1, er1, dV1, eV1, G1), E_M, F_M
@@ -237,9 +234,9 @@ def _sequential(step, packed, xs):
     return jax.lax.cond(ok, jax.checkpoint(step), nan, packed, xs)
 
 
-def _unpair(x):
-    """The two rows of a (..., 2, 3) stack."""
-    return x[..., 0, :], x[..., 1, :]
+def _rows(x, n: int):
+    """The n rows of a (..., n, 3) stack."""
+    return tuple(x[..., i, :] for i in range(n))
 
 
 def _node_trig(earth: Earth, T, M):
@@ -344,7 +341,7 @@ def intervals(earth: Earth, r0, W, means, halves, H: float, m: int, n0, carry):
     def step(size):
         def run(packed, x):
             trig, dmid, dend, dwend, drifts = unpack(x)
-            carry = tuple(packed[..., i, :] for i in range(5))
+            carry = _rows(packed, 5)
             return stacked(*_rkn_step(earth, r0, carry, size * H, dmid, dend, dwend, drifts, trig))
 
         return run
@@ -365,7 +362,7 @@ def intervals(earth: Earth, r0, W, means, halves, H: float, m: int, n0, carry):
         tail = pack(trig, *(x[L_full:] for x in xs), tuple(map(node_first, drifts)))[0]
         packed, ys = step(rem)(packed, tail)
         outs.append(ys[None])
-    carry = tuple(packed[..., i, :] for i in range(5))
+    carry = _rows(packed, 5)
     ends = jnp.moveaxis(jnp.concatenate(outs, axis=0), 0, -3)  # (..., L, 7, 3)
     starts = jnp.concatenate(
         [
