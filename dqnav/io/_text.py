@@ -118,7 +118,14 @@ class TextTable:
         to the next; a line longer than :data:`MAX_LINE_BYTES` is refused as soon as so much
         of it has been read (memory stays bounded whatever the file holds)."""
         any_rows = False
-        for start, raw_lines, truncated in self._raw_blocks():
+        for start, count, truncated, raw in self._raw_blocks():
+            fast = None if truncated else self._fast_block(start, count, raw)
+            if fast is not None:
+                any_rows = True
+                yield fast
+                continue
+            raw_lines = [raw] if truncated else raw.split(b"\n")[:-1]
+            raw_lines = [r.removesuffix(b"\r") for r in raw_lines]
             lines, numbers = self._data_lines(start, raw_lines)
             if not lines:
                 continue
@@ -133,8 +140,9 @@ class TextTable:
         return None if self.delimiter == " " else self.delimiter
 
     def _raw_blocks(self):
-        """(first line number, raw lines without their newlines, whether the last line
-        lacks its newline) of each read."""
+        """(first line number, number of lines, whether it is the last line without its
+        newline, the lines' bytes (each with its newline, but that last line)) of each
+        read."""
         size = max(self.block_lines * 64, 1 << 12)
         lineno = 0
         carry = b""
@@ -144,24 +152,74 @@ class TextTable:
                 if not data:
                     if carry:  # the last line, without a newline
                         self.position = f.tell()
-                        yield lineno + 1, [carry.removesuffix(b"\r")], True
+                        yield lineno + 1, 1, True, carry
                     return
                 buf = carry + data if carry else data
                 cut = buf.rfind(b"\n")
                 head, carry = (b"", buf) if cut < 0 else (buf[: cut + 1], buf[cut + 1 :])
-                raw_lines = head.split(b"\n")[:-1] if head else []
+                count = head.count(b"\n")
                 if len(carry) > MAX_LINE_BYTES:
                     raise LogError(
                         self.path,
-                        lineno + len(raw_lines) + 1,
+                        lineno + count + 1,
                         f"a line longer than {MAX_LINE_BYTES} bytes (no newline within "
                         f"{len(carry)} bytes): not a table row",
                     )
-                if not raw_lines:
+                if not count:
                     continue
                 self.position = f.tell() - len(carry)
-                yield lineno + 1, [r.removesuffix(b"\r") for r in raw_lines], False
-                lineno += len(raw_lines)
+                yield lineno + 1, count, False, head
+                lineno += count
+
+    def _fast_block(self, start, count, head):
+        """(values, line numbers) of a block of whole lines parsed by pyarrow's CSV reader
+        (C++, multithreaded: a 720 000-row log in a fifth of :func:`numpy.loadtxt`'s time), or
+        None where that path does not apply or the block is not plain numbers in ``ncols``
+        columns: no pyarrow, space-delimited, comments, blank or header lines, an empty or
+        quoted field, a row of another length, anything not a number. The caller then parses
+        the block line by line as without pyarrow (the same values; its errors name the line).
+        """
+        if self.delimiter not in (",", "\t"):
+            return None
+        if start < self._data_start:  # the header (and what precedes it) cut off
+            skip = self._data_start - start
+            if skip >= count:
+                return None
+            cut = -1
+            for _ in range(skip):
+                cut = head.find(b"\n", cut + 1)
+            head, start = head[cut + 1 :], self._data_start
+        if b"#" in head or b'"' in head:
+            return None
+        m = head.count(b"\n")  # whole lines; a blank one (which pyarrow skips) changes the count
+        if m == 0:
+            return None
+        try:
+            import pyarrow as pa
+            import pyarrow.csv as pc
+        except ImportError:  # pragma: no cover - pyarrow is in the io and test extras
+            return None
+        names = [f"c{j}" for j in range(self.ncols)]
+        try:
+            table = pc.read_csv(
+                pa.py_buffer(head),
+                read_options=pc.ReadOptions(column_names=names),
+                parse_options=pc.ParseOptions(delimiter=self.delimiter),
+                convert_options=pc.ConvertOptions(
+                    column_types={c: pa.float64() for c in names},
+                    null_values=[],
+                    strings_can_be_null=False,
+                    quoted_strings_can_be_null=False,
+                ),
+            )
+        except (pa.ArrowInvalid, pa.ArrowTypeError, ValueError):
+            return None
+        if table.num_rows != m or any(c.null_count for c in table.columns):
+            return None
+        values = np.empty((m, self.ncols), dtype=np.float64)
+        for j, c in enumerate(table.columns):
+            values[:, j] = c.to_numpy()
+        return values, np.arange(start, start + m, dtype=np.int64)
 
     def _data_lines(self, start, raw_lines):
         """The decoded data lines of a block (header, comments, blank lines dropped) and

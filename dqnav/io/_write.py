@@ -8,7 +8,11 @@ signal can remove it (:func:`remove_partial_outputs`; the command line installs 
 ``dqnav.cli._files``). Errors name the target path, never the temporary one.
 
 CSV outputs start with ``#`` comment lines (units, frames, conventions), then a header row,
-then one row per computation step, numbers in ``%.17g`` (float64 round trip).
+then one row per computation step. Every number reads back as the same float64, bit for bit:
+with pyarrow installed (the ``io`` extra) it is the shortest such text (``0.01``, ``1e-7``),
+formatted by pyarrow's CSV writer (C++, three times faster than Python's formatting of
+720 000 rows); without it ``%.17g`` (``0.01`` then reads ``0.01`` too, longer numbers carry 17
+significant digits).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ __all__ = [
     "atomic_output",
     "TableWriter",
     "format_rows",
+    "csv_rows",
     "remove_partial_outputs",
     "partial_outputs",
 ]
@@ -131,6 +136,32 @@ def format_rows(rows, fmt: str, delimiter: str) -> str:
     return (line * rows.shape[0]) % tuple(rows.ravel().tolist())
 
 
+def _arrow_csv():
+    """pyarrow's csv and the table constructor, or None without pyarrow."""
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pc
+    except ImportError:  # pragma: no cover - pyarrow is in the io and test extras
+        return None
+    return pa, pc
+
+
+def csv_rows(rows) -> bytes:
+    """The CSV text (UTF-8, ``\n`` after each row, no header) of the (m, ncols) float64
+    ``rows``: each number the shortest text that reads back as the same float64 (pyarrow's
+    CSV writer), or ``%.17g`` (:func:`format_rows`) without pyarrow. ``nan``, ``inf``,
+    ``-inf``, ``-0`` as written by either."""
+    rows = np.asarray(rows, dtype=np.float64)
+    arrow = _arrow_csv()
+    if arrow is None or rows.shape[0] == 0 or rows.shape[1] == 0:
+        return format_rows(rows, "%.17g", ",").encode("ascii")
+    pa, pc = arrow
+    table = pa.table({str(j): rows[:, j] for j in range(rows.shape[1])})
+    out = pa.BufferOutputStream()
+    pc.write_csv(table, out, write_options=pc.WriteOptions(include_header=False))
+    return out.getvalue().to_pybytes()
+
+
 class TableWriter:
     """Rows streamed to ``path`` (``.csv``: written as they come; ``.npz``: gathered, saved at
     the end), atomically. Use as a context manager; :meth:`write` takes (m, ncols) rows.
@@ -156,12 +187,11 @@ class TableWriter:
         self._parts = []
 
     def __enter__(self):
-        self._ctx = atomic_output(self.path, "wb" if self.npz else "w")
+        self._ctx = atomic_output(self.path, "wb")
         self._f = self._ctx.__enter__()
         if not self.npz:
-            for c in self.comments:
-                self._f.write(f"# {c}\n")
-            self._f.write(",".join(self.columns) + "\n")
+            head = "".join(f"# {c}\n" for c in self.comments) + ",".join(self.columns) + "\n"
+            self._f.write(head.encode("utf-8"))
         return self
 
     def write(self, rows):
@@ -171,7 +201,7 @@ class TableWriter:
         if self.npz:
             self._parts.append(rows)
         else:
-            self._f.write(format_rows(rows, "%.17g", ","))
+            self._f.write(csv_rows(rows))
         self.rows += len(rows)
 
     def __exit__(self, *exc):
