@@ -212,15 +212,7 @@ def run(args) -> int:
     check_files({"LOG": reader.files, "--reference": args.reference}, c.outputs(args))
     dtype = jnp.float32 if args.float32 else jnp.float64
     earth = nav.Earth(gravity=args.gravity)
-    x0 = nav.initial_state(
-        init[0],
-        init[1],
-        init[2],
-        velocity_ned=jnp.asarray(init[3:6], dtype),
-        rph=jnp.asarray(init[6:9], dtype),
-        earth=earth,
-        dtype=dtype,
-    )
+    x0 = _initial_state(init, earth, dtype)
     ref = Reference(args.reference, earth) if args.reference else None
     uniform, times, stats = _Uniform(), _Times(k, hist), {}
     chunks = _increments(args, reader, dtype, uniform, times)
@@ -285,6 +277,24 @@ def run(args) -> int:
     if args.out:
         print(f"wrote {args.out}")
     return 0
+
+
+def _initial_state(init, earth, dtype):
+    """nav.initial_state of the 9 numbers of --initial, as one compiled program (its checks
+    under ``dqnav.checked``, raised here): eagerly it is some forty one-operation programs,
+    each loaded from the compilation cache at ~10 ms (a third of a second of every run)."""
+    import jax
+    import numpy as np
+
+    import dqnav
+    from dqnav import nav
+
+    def state(v):
+        return nav.initial_state(v[0], v[1], v[2], v[3:6], v[6:9], earth=earth, dtype=dtype)
+
+    err, x0 = jax.jit(dqnav.checked(state))(np.asarray(init, dtype))
+    err.throw()
+    return x0
 
 
 def _chained(first, rest):

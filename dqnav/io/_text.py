@@ -217,8 +217,13 @@ class TextTable:
         if table.num_rows != m or any(c.null_count for c in table.columns):
             return None
         values = np.empty((m, self.ncols), dtype=np.float64)
-        for j, c in enumerate(table.columns):
-            values[:, j] = c.to_numpy()
+        for j, column in enumerate(table.columns):
+            # from the chunks' data buffers (to_numpy would import pandas: 0.1 s)
+            row = 0
+            for c in column.chunks:
+                data = np.frombuffer(c.buffers()[1], np.float64, count=len(c), offset=8 * c.offset)
+                values[row : row + len(c), j] = data
+                row += len(c)
         return values, np.arange(start, start + m, dtype=np.int64)
 
     def _data_lines(self, start, raw_lines):

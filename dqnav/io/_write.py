@@ -156,7 +156,10 @@ def csv_rows(rows) -> bytes:
     if arrow is None or rows.shape[0] == 0 or rows.shape[1] == 0:
         return format_rows(rows, "%.17g", ",").encode("ascii")
     pa, pc = arrow
-    table = pa.table({str(j): rows[:, j] for j in range(rows.shape[1])})
+    # Arrays over the columns' own buffers (pa.array(ndarray) would import pandas: 0.1 s)
+    cols = np.ascontiguousarray(rows.T)
+    arrays = [pa.Array.from_buffers(pa.float64(), len(c), [None, pa.py_buffer(c)]) for c in cols]
+    table = pa.Table.from_arrays(arrays, names=[str(j) for j in range(len(arrays))])
     out = pa.BufferOutputStream()
     pc.write_csv(table, out, write_options=pc.WriteOptions(include_header=False))
     return out.getvalue().to_pybytes()

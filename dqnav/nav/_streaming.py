@@ -162,6 +162,20 @@ def _pieces(run, chunks, x0, dt):
     yield from run.finish()
 
 
+def _start(dtheta, dv, x0, dt, batch, earth):
+    """θ at the start (real, dual), the start point and the low-rate recurrence's carry: the
+    arithmetic of :func:`navigate`'s, one compiled program (eagerly some twenty
+    one-operation programs, each loaded from the CLI's compilation cache at ~10 ms)."""
+    _, _, r0, v0, q0 = prepare(dtheta, dv, x0, None, dt, batch)
+    theta = DualQuaternion.from_attitude_velocity(q0, jnp.zeros_like(r0))
+    # positions are carried relative to the start point (float32: no rounding at |r0|); at
+    # x0's own batch shape, so that the reference drift is formed once per start point
+    return theta.real, theta.dual, start_point(x0, dtheta.dtype), inertial_start(earth, r0, v0)
+
+
+_start_jit = jax.jit(_start, static_argnums=(3, 4, 5))
+
+
 class _Run:
     """The state carried across chunks by :func:`navigate_chunks` (its loop, in pieces)."""
 
@@ -175,13 +189,9 @@ class _Run:
         """The batch, dtype and initial state from the first chunk and x0."""
         self.dtype = dtheta.dtype
         self.batch = broadcast_batch({"increments": dtheta.shape[:-2], "x0": x0.shape})
-        _, _, r0, v0, q0 = prepare(dtheta, dv, x0, None, dt, self.batch)
-        theta = DualQuaternion.from_attitude_velocity(q0, jnp.zeros_like(r0))
-        self.real, self.dual = theta.real, theta.dual
-        # positions are carried relative to it (float32: no rounding at |r0|); at x0's own
-        # batch shape, so that the reference drift is formed once per start point
-        self.r0 = start_point(x0, self.dtype)
-        self.carry = inertial_start(self.earth, r0, v0)
+        self.real, self.dual, self.r0, self.carry = _start_jit(
+            dtheta[..., :0, :], dv[..., :0, :], x0, dt, self.batch, self.earth
+        )
         self.rows_p = np.zeros((*self.batch, 0, 3), self.dtype)  # rows not yet integrated
         self.rows_b = self.rows_p  # (the first `hist` of them past data)
         self.W = np.zeros((*self.batch, 0, 3), self.dtype)  # samples wb0 … of W, Λ
