@@ -31,27 +31,29 @@ RULES = ("cubic", "trapezoid", "rectangular")
 def _cubic_weights(nodes, a, b):
     """Weights (m, 4) with ∫_a^b P = Σ w_k f(x_k) for the cubic P through nodes (m, 4)."""
     u = nodes - a[:, None]  # local coordinates, interval [0, h]
-    h = (b - a)[:, None]
+    h = b - a
+    cols = [u[:, k] for k in range(4)]
     w = np.empty_like(u)
     for k in range(4):
-        r = np.delete(u, k, axis=1)  # the other three nodes: roots of L_k
-        e1 = r.sum(1, keepdims=True)
-        e2 = r[:, :1] * r[:, 1:2] + r[:, :1] * r[:, 2:] + r[:, 1:2] * r[:, 2:]
-        e3 = r.prod(1, keepdims=True)
+        r1, r2, r3 = (cols[i] for i in range(4) if i != k)  # the roots of L_k
+        e1 = (r1 + r2) + r3
+        e2 = r1 * r2 + r1 * r3 + r2 * r3
+        e3 = (r1 * r2) * r3
         integral = h**4 / 4 - e1 * h**3 / 3 + e2 * h**2 / 2 - e3 * h
-        denom = np.prod(u[:, k : k + 1] - r, axis=1, keepdims=True)
-        w[:, k] = (integral / denom)[:, 0]
+        denom = ((cols[k] - r1) * (cols[k] - r2)) * (cols[k] - r3)
+        w[:, k] = integral / denom
     return w
 
 
-def _intervals(t, x, rule, j0, j1, first, last):
-    """Increments over intervals j0 … j1 - 1 (interval j = [t[j-1], t[j]]) of buffer x."""
+def _intervals(t, xs, rule, j0, j1, first, last):
+    """Increments over intervals j0 … j1 - 1 (interval j = [t[j-1], t[j]]) of each buffer x
+    of ``xs`` (the rule's weights formed once for all of them)."""
     j = np.arange(j0, j1)
     dt = t[j] - t[j - 1]
     if rule == "rectangular":
-        return x[j] * dt[:, None]
+        return [x[j] * dt[:, None] for x in xs]
     if rule == "trapezoid":
-        return 0.5 * (x[j - 1] + x[j]) * dt[:, None]
+        return [0.5 * (x[j - 1] + x[j]) * dt[:, None] for x in xs]
     lo = j - 2
     if first:
         lo = np.maximum(lo, 0)
@@ -59,7 +61,7 @@ def _intervals(t, x, rule, j0, j1, first, last):
         lo = np.minimum(lo, len(t) - 4)
     idx = lo[:, None] + np.arange(4)
     w = _cubic_weights(t[idx], t[j - 1], t[j])
-    return np.einsum("mk,mkc->mc", w, x[idx])
+    return [np.einsum("mk,mkc->mc", w, x[idx]) for x in xs]
 
 
 class RateConverter:
@@ -98,8 +100,7 @@ class RateConverter:
         j0 = 1 if (self._first or not cubic) else 2
         j1 = m if (final or not cubic) else m - 1
         t = buf.time
-        p = _intervals(t, buf.gyro, self.rule, j0, j1, self._first, final)
-        b = _intervals(t, buf.accel, self.rule, j0, j1, self._first, final)
+        p, b = _intervals(t, (buf.gyro, buf.accel), self.rule, j0, j1, self._first, final)
         out = ImuLog(
             time=t[j0:j1],
             gyro=p,
