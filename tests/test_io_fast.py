@@ -153,3 +153,49 @@ def test_text_table_bad_line_far_in_is_named(tmp_path):
     path.write_text("a,b,c,d\n" + "\n".join(text))
     with pytest.raises(LogError, match=r":7002: c: 'oops' is not a number"):
         list(TextTable(path, header=True, block_lines=1 << 10).blocks())
+
+
+def test_table_writer_error_in_a_block_removes_the_file(tmp_path, monkeypatch):
+    """A block's write fails in the writer's thread (disk full, say): the error reaches the
+    caller, nothing is left at the target or beside it, an existing file is untouched."""
+    import dqnav.io._write as w
+
+    path = tmp_path / "out.csv"
+    path.write_text("the user's old file\n")
+    calls = []
+
+    def failing(rows):
+        calls.append(len(rows))
+        if len(calls) == 3:
+            raise OSError(28, "No space left on device")
+        return w.format_rows(rows, "%.17g", ",").encode()
+
+    monkeypatch.setattr(w, "csv_rows", failing)
+    with pytest.raises(OSError, match="No space left"):
+        with TableWriter(path, ["a", "b"]) as tw:
+            for _ in range(6):
+                tw.write(np.ones((10, 2)))
+    assert path.read_text() == "the user's old file\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]
+    assert not w.partial_outputs()
+
+
+def test_table_writer_caller_error_waits_and_removes(tmp_path):
+    path = tmp_path / "new.csv"
+    with pytest.raises(KeyboardInterrupt):
+        with TableWriter(path, ["a"]) as tw:
+            tw.write(np.ones((1000, 1)))
+            tw.write(np.ones((1000, 1)))
+            raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_table_writer_copies_the_rows(tmp_path):
+    path = tmp_path / "c.csv"
+    block = np.zeros((5, 2))
+    with TableWriter(path, ["a", "b"]) as tw:
+        for i in range(4):
+            block[:] = i  # the caller reuses its buffer at once
+            tw.write(block)
+    y = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert np.array_equal(y[:, 0], np.repeat(np.arange(4.0), 5))

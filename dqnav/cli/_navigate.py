@@ -303,10 +303,31 @@ def _chained(first, rest):
 
 
 def _rows(piece, time):
-    """The output rows of a piece: its time column and the columns of one compiled program."""
-    return np.column_stack([time, np.asarray(_columns()(piece), np.float64)])
+    """The output rows of a piece: its time column and the columns of one compiled program.
+
+    The program is traced for one length only, the first piece's (tracing the geodetic and
+    attitude views costs 0.04 s a length, and the first, middle and last pieces differ):
+    every piece is cut into slices of that many states, the last slice padded with copies of
+    its last state (each row's columns depend on that row alone)."""
+    from dqnav import nav
+
+    if not _COLUMN_ROWS:
+        _COLUMN_ROWS.append(len(piece.time))
+    size = _COLUMN_ROWS[0]
+    arrays = [np.asarray(x) for x in (piece.ecef, piece.velocity_ecef, piece.quaternion_eb)]
+    n = len(time)
+    out = []
+    for a in range(0, n, size):
+        part = [x[a : a + size] for x in arrays]
+        m = len(part[0])
+        if m < size:
+            part = [np.pad(x, ((0, size - m), (0, 0)), mode="edge") for x in part]
+        tr = nav.NavTrajectory(np.zeros(size, arrays[0].dtype), *part, piece.earth)
+        out.append(np.asarray(_columns()(tr), np.float64)[:m])
+    return np.column_stack([time, np.concatenate(out) if len(out) > 1 else out[0]])
 
 
+_COLUMN_ROWS = []  # the state count _columns is traced for (the first piece's)
 _COLUMNS = []
 
 

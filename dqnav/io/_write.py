@@ -17,6 +17,8 @@ significant digits).
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import contextlib
 import os
 import secrets
@@ -195,19 +197,47 @@ class TableWriter:
         if not self.npz:
             head = "".join(f"# {c}\n" for c in self.comments) + ",".join(self.columns) + "\n"
             self._f.write(head.encode("utf-8"))
+            # CSV blocks are formatted and written by one worker thread (pyarrow's formatting
+            # and the file writes release the GIL), overlapping the caller's next block;
+            # at most one block waits besides the one being written.
+            self._pool = concurrent.futures.ThreadPoolExecutor(1, "dqnav-csv")
+            self._pending = collections.deque()
         return self
 
     def write(self, rows):
-        rows = np.asarray(rows, dtype=np.float64)
+        rows = np.array(rows, dtype=np.float64)  # a copy: the caller may reuse its array
         if rows.ndim != 2 or rows.shape[1] != len(self.columns):
             raise ValueError(f"rows must have shape (m, {len(self.columns)}), got {rows.shape}")
         if self.npz:
             self._parts.append(rows)
         else:
-            self._f.write(csv_rows(rows))
+            while len(self._pending) > 1:  # a failed write raises here, in the caller
+                self._pending.popleft().result()
+            self._pending.append(self._pool.submit(self._emit, rows))
         self.rows += len(rows)
 
+    def _emit(self, rows):
+        self._f.write(csv_rows(rows))
+
+    def _finish_blocks(self):
+        """Wait for every block; the first error of a block's write, or None."""
+        error = None
+        try:
+            while self._pending:
+                try:
+                    self._pending.popleft().result()
+                except Exception as e:  # the first is raised; the rest were on that file too
+                    error = error or e
+        finally:
+            self._pool.shutdown(wait=True)
+        return error
+
     def __exit__(self, *exc):
+        if not self.npz:
+            error = self._finish_blocks()
+            if exc[0] is None and error is not None:  # the file is incomplete: removed
+                self._ctx.__exit__(type(error), error, error.__traceback__)
+                raise error
         if exc[0] is None and self.npz:
             data = np.concatenate(self._parts) if self._parts else np.zeros((0, len(self.columns)))
             np.savez(
