@@ -70,9 +70,12 @@ def main(argv=None):
     if len(cores) < ndev:
         raise SystemExit(f"{ndev} devices but only {len(cores)} usable cores: like with like fails")
     mode = "--smoke" if args.smoke else "--full" if args.full else "fast defaults"
+    command = shlex.join(["python", "experiments/benchmark.py", *(argv or sys.argv[1:])])
+    flags = os.environ.get("XLA_FLAGS", "")
+    if flags != "--xla_force_host_platform_device_count=2":  # the caller's flags: recorded
+        command = f"XLA_FLAGS={shlex.quote(flags)} {command}"
     res = dict(
-        machine=report.machine(), mode=mode, reps=reps, rows=[], checks={},
-        command=shlex.join(["python", "experiments/benchmark.py", *(argv or sys.argv[1:])]),
+        machine=report.machine(), mode=mode, reps=reps, rows=[], checks={}, command=command,
     )  # fmt: skip
     bw = timing.copy_bandwidth()
     res["copy_bandwidth_GBps"] = bw / 1e9
