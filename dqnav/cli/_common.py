@@ -87,6 +87,43 @@ def cache_dir() -> str:
     return os.path.join(base, "dqnav", "jax-cache")
 
 
+def initial_state(values, earth, dtype):
+    """nav.initial_state of the 9 numbers LAT, LON, ALT, VN, VE, VD, ROLL, PITCH, HEADING
+    (degrees, m, m/s) as one compiled program, its checks under ``dqnav.checked`` raised
+    here: eagerly it is some forty one-operation programs, each loaded from the compilation
+    cache at ~10 ms (a third of a second of every run)."""
+    import jax
+    import numpy as np
+
+    import dqnav
+    from dqnav import nav
+
+    def state(v):
+        return nav.initial_state(v[0], v[1], v[2], v[3:6], v[6:9], earth=earth, dtype=dtype)
+
+    err, x0 = jax.jit(dqnav.checked(state))(np.asarray(values, dtype))
+    err.throw()
+    return x0
+
+
+_COLUMNS = []
+
+
+def trajectory_columns(tr):
+    """lat, lon, alt, v_NED, roll, pitch, heading, q (..., 14) of a NavTrajectory: one
+    compiled program per shape instead of one per operation of the views."""
+    if not _COLUMNS:
+        import jax
+        import jax.numpy as jnp
+
+        def columns(tr):
+            views = (tr.lat[..., None], tr.lon[..., None], tr.alt[..., None], tr.velocity_ned)
+            return jnp.concatenate([*views, tr.rph, tr.quaternion], axis=-1)
+
+        _COLUMNS.append(jax.jit(columns))
+    return _COLUMNS[0](tr)
+
+
 def setup_jax(args) -> None:
     """float64 unless --float32; JAX's persistent compilation cache unless --no-cache.
 

@@ -597,15 +597,7 @@ def run(args) -> int:
         raise c.CliError(f"{job.gnss}: no GNSS epoch left within [{t0:.3f}, {t_end:.3f}] s")
 
     earth = nav.Earth()
-    x0 = nav.initial_state(
-        x0_values[0],
-        x0_values[1],
-        x0_values[2],
-        velocity_ned=jnp.asarray(x0_values[3:6], dtype),
-        rph=jnp.asarray(x0_values[6:9], dtype),
-        earth=earth,
-        dtype=dtype,
-    )
+    x0 = c.initial_state(x0_values, earth, dtype)
     P0 = aided.InitialCovariance(
         jnp.asarray(sd0[0:3], dtype), jnp.asarray(sd0[3:6], dtype), jnp.asarray(sd0[6:9], dtype)
     )
@@ -895,7 +887,7 @@ def _table(est, job, gyro_bias0, accel_bias0):
     """The CSV's rows (M, len(CSV_COLUMNS)) of the estimates, biases in the IMU's axes."""
     from dqnav import units
 
-    tr = est.trajectory
+    cols = np.asarray(c.trajectory_columns(est.trajectory), np.float64)
     bg = np.asarray(est.gyro_bias, np.float64) + gyro_bias0
     ba = np.asarray(est.accel_bias, np.float64) + accel_bias0
     bgs, bas = np.asarray(est.gyro_bias_sd), np.asarray(est.accel_bias_sd)
@@ -907,11 +899,7 @@ def _table(est, job, gyro_bias0, accel_bias0):
     return np.column_stack(
         [
             np.asarray(est.time, np.float64),
-            np.asarray(tr.lat),
-            np.asarray(tr.lon),
-            np.asarray(tr.alt),
-            np.asarray(tr.velocity_ned),
-            np.asarray(tr.rph),
+            cols[:, :9],  # lat, lon, alt, v_NED, roll, pitch, heading
             np.asarray(est.position_sd),
             np.asarray(est.velocity_sd),
             np.asarray(est.rph_sd),

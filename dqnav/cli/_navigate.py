@@ -212,7 +212,7 @@ def run(args) -> int:
     check_files({"LOG": reader.files, "--reference": args.reference}, c.outputs(args))
     dtype = jnp.float32 if args.float32 else jnp.float64
     earth = nav.Earth(gravity=args.gravity)
-    x0 = _initial_state(init, earth, dtype)
+    x0 = c.initial_state(init, earth, dtype)
     ref = Reference(args.reference, earth) if args.reference else None
     uniform, times, stats = _Uniform(), _Times(k, hist), {}
     chunks = _increments(args, reader, dtype, uniform, times)
@@ -279,24 +279,6 @@ def run(args) -> int:
     return 0
 
 
-def _initial_state(init, earth, dtype):
-    """nav.initial_state of the 9 numbers of --initial, as one compiled program (its checks
-    under ``dqnav.checked``, raised here): eagerly it is some forty one-operation programs,
-    each loaded from the compilation cache at ~10 ms (a third of a second of every run)."""
-    import jax
-    import numpy as np
-
-    import dqnav
-    from dqnav import nav
-
-    def state(v):
-        return nav.initial_state(v[0], v[1], v[2], v[3:6], v[6:9], earth=earth, dtype=dtype)
-
-    err, x0 = jax.jit(dqnav.checked(state))(np.asarray(init, dtype))
-    err.throw()
-    return x0
-
-
 def _chained(first, rest):
     yield first
     yield from rest
@@ -323,36 +305,11 @@ def _rows(piece, time):
         if m < size:
             part = [np.pad(x, ((0, size - m), (0, 0)), mode="edge") for x in part]
         tr = nav.NavTrajectory(np.zeros(size, arrays[0].dtype), *part, piece.earth)
-        out.append(np.asarray(_columns()(tr), np.float64)[:m])
+        out.append(np.asarray(c.trajectory_columns(tr), np.float64)[:m])
     return np.column_stack([time, np.concatenate(out) if len(out) > 1 else out[0]])
 
 
-_COLUMN_ROWS = []  # the state count _columns is traced for (the first piece's)
-_COLUMNS = []
-
-
-def _columns():
-    """lat, lon, alt, v_NED, roll, pitch, heading, q of a NavTrajectory piece, jitted (one
-    program per piece length instead of one per operation)."""
-    if not _COLUMNS:
-        import jax
-        import jax.numpy as jnp
-
-        def columns(tr):
-            return jnp.concatenate(
-                [
-                    tr.lat[..., None],
-                    tr.lon[..., None],
-                    tr.alt[..., None],
-                    tr.velocity_ned,
-                    tr.rph,
-                    tr.quaternion,
-                ],
-                axis=-1,
-            )
-
-        _COLUMNS.append(jax.jit(columns))
-    return _COLUMNS[0]
+_COLUMN_ROWS = []  # the state count c.trajectory_columns is traced for (the first piece's)
 
 
 def comments(args, alg, earth, dt):
