@@ -557,3 +557,35 @@ def test_position_checks_latitudes_also_under_vmap():
     bad[1, 2, 0] = 95.0
     with pytest.raises(ValueError, match=r"\[-90, 90\]"):
         jax.vmap(lambda a: aided.Position(t, a, 1.0).lla)(bad)
+
+
+def test_fit_compiles_an_objective_once_and_takes_data_as_args():
+    """The same objective fitted twice, on two data sets passed as ``args``: traced once
+    (a Python side effect counts the traces), each fit at its own closed-form maximum
+    σ = √mean(x²); the cache holds the objective weakly (gone once the caller drops it)."""
+    import gc
+    import weakref
+
+    from dqnav.aided import _fit
+
+    traces = []
+
+    def loglik(p, x):
+        traces.append(1)
+        s2 = p["sigma"] ** 2
+        return -0.5 * jnp.sum(x**2 / s2 + jnp.log(s2))
+
+    rng = np.random.default_rng(3)
+    start = {"sigma": jnp.asarray(10.0)}
+    for scale in (2.0, 0.5):
+        x = jnp.asarray(rng.normal(0.0, scale, 500))
+        for gradient in ("forward", "reverse"):
+            out = aided.fit(loglik, start, steps=300, learning_rate=0.05, gradient=gradient,
+                            args=(x,))  # fmt: skip
+            want = float(jnp.sqrt(jnp.mean(x**2)))
+            assert abs(float(out.params["sigma"]) / want - 1) < 1e-3, (scale, gradient)
+    assert len(traces) == 2  # once per gradient mode, not once per call
+    ref = weakref.ref(loglik)
+    del loglik
+    gc.collect()
+    assert ref() is None and len(_fit._COMPILED) == 0

@@ -9,6 +9,7 @@ log space (each step multiplies a parameter by a factor near 1).
 from __future__ import annotations
 
 import dataclasses
+import weakref
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +30,12 @@ class FitResult:
 GRADIENTS = ("auto", "forward", "reverse")
 FORWARD_UP_TO = 16  # parameters: "auto" takes forward mode up to this many
 
+# The compiled value-and-gradient of the objectives fit has seen: objective (held weakly,
+# so that its data go when the caller drops it) → {(mode, the parameters' structure): fn}.
+# A second fit of the same objective (other starting values, other ``args``, more steps)
+# reuses it instead of tracing and compiling the filter again.
+_COMPILED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
 
 def fit(
     objective,
@@ -38,13 +45,20 @@ def fit(
     learning_rate: float = 0.05,
     optimizer=None,
     gradient: str = "auto",
+    args=(),
 ):
-    """Maximise ``objective(params)`` over positive ``params`` (any pytree of arrays).
+    """Maximise ``objective(params, *args)`` over positive ``params`` (any pytree of arrays).
 
     Args:
-        objective: params → log-likelihood (a scalar), typically
-            ``lambda p: aided.run(..., imu=ImuModel(...p...), ...).log_likelihood``; jitted here.
+        objective: (params, *args) → log-likelihood (a scalar), typically
+            ``lambda p: aided.run(..., imu=ImuModel(...p...), ...).log_likelihood``; jitted
+            here. Its value and gradient are compiled once per objective (the same Python
+            function), gradient mode and parameter structure: fitting the same ``objective``
+            again — other starting values, other ``args`` of the same shapes — reuses them.
+            A new lambda each call compiles anew.
         params: the starting values, every leaf positive (noise densities, sd, times).
+        args: further arguments of ``objective`` (arrays or pytrees: the data, say), traced,
+            so that one objective serves several data sets without recompiling.
         steps: optimiser steps. learning_rate: Adam's step in log space (0.05: ≈ 5 % a step).
         optimizer: an optax GradientTransformation to use instead of Adam.
         gradient: ``"forward"`` (one tangent pass per parameter, ``jax.jacfwd``),
@@ -68,32 +82,16 @@ def fit(
     if gradient not in GRADIENTS:
         raise ValueError(f"fit: gradient must be one of {GRADIENTS}, got {gradient!r}")
     opt = optax.adam(learning_rate) if optimizer is None else optimizer
-    log_p = jax.tree_util.tree_map(lambda a: jnp.log(jnp.asarray(a)), params)
+    # strongly typed from the start, as the optimiser's updates are: one trace, not two
+    log_p = jax.tree_util.tree_map(lambda a: _strong(jnp.log(jnp.asarray(a))), params)
     with jax.numpy_dtype_promotion("standard"):
         state = opt.init(log_p)
 
-    def neg(lp):
-        return -objective(jax.tree_util.tree_map(jnp.exp, lp))
-
-    def ravel(tree):
-        with jax.numpy_dtype_promotion("standard"):  # leaves of mixed precision
-            return ravel_pytree(tree)
-
-    flat, unravel = ravel(log_p)
+    flat, _ = _ravel(log_p)
     if gradient == "auto":
         gradient = "forward" if flat.size <= FORWARD_UP_TO else "reverse"
-    if gradient == "reverse":
-        value_and_grad = jax.jit(jax.value_and_grad(neg))
-    else:
-
-        def neg_flat(v):
-            value = neg(unravel(v))
-            return value, value  # the primal rides along as the auxiliary output
-
-        @jax.jit
-        def value_and_grad(lp):
-            g, value = jax.jacfwd(neg_flat, has_aux=True)(ravel(lp)[0])
-            return value, unravel(g)
+    args = tuple(args)
+    value_and_grad = _compiled(objective, gradient, log_p)
 
     @jax.jit
     def step(lp, state, g):
@@ -103,8 +101,51 @@ def fit(
 
     history = []
     for _ in range(steps):
-        v, g = value_and_grad(log_p)
+        v, g = value_and_grad(log_p, args)
         history.append(-v)
         log_p, state = step(log_p, state, g)
-    history.append(-value_and_grad(log_p)[0])
+    history.append(-value_and_grad(log_p, args)[0])
     return FitResult(jax.tree_util.tree_map(jnp.exp, log_p), jnp.stack(history))
+
+
+def _strong(x):
+    """x without JAX's weak type (a Python float's), in its own dtype."""
+    return jnp.array(x, dtype=x.dtype)
+
+
+def _ravel(tree):
+    with jax.numpy_dtype_promotion("standard"):  # leaves of mixed precision
+        return ravel_pytree(tree)
+
+
+def _compiled(objective, gradient: str, log_p):
+    """The jitted (log params, args) → (−log L, its gradient) of ``objective``, cached."""
+    key = (gradient, jax.tree_util.tree_structure(log_p))
+    try:
+        cached = _COMPILED.setdefault(objective, {})
+        ref = weakref.ref(objective)  # the compiled function must not keep it alive
+    except TypeError:  # not weakly referable or not hashable: compiled for this call only
+        cached, ref = {}, lambda: objective
+    if key in cached:
+        return cached[key]
+
+    def neg(lp, args):
+        return -ref()(jax.tree_util.tree_map(jnp.exp, lp), *args)
+
+    if gradient == "reverse":
+        value_and_grad = jax.jit(jax.value_and_grad(neg))
+    else:
+
+        @jax.jit
+        def value_and_grad(lp, args):
+            flat, unravel = _ravel(lp)
+
+            def neg_flat(v):
+                value = neg(unravel(v), args)
+                return value, value  # the primal rides along as the auxiliary output
+
+            g, value = jax.jacfwd(neg_flat, has_aux=True)(flat)
+            return value, unravel(g)
+
+    cached[key] = value_and_grad
+    return value_and_grad
