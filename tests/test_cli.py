@@ -11,13 +11,12 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import BOSCH, ROOT, rest_log
 
 from dqnav.cli import COMMANDS, main
 from dqnav.cli._demo import DEFAULT_ALGORITHMS
 
-ROOT = pathlib.Path(__file__).parent.parent
 README = ROOT / "README.md"
-BOSCH = ROOT / "tests" / "data" / "gnss-ins-sim" / "bosch"
 
 
 def _table(path):
@@ -166,23 +165,9 @@ def test_npz_output_and_npz_input_round_trip(tmp_path, capsys):
     assert "scalar first" in " ".join(z["comments"])
 
 
-def _rest_log(path, lat=45.0, alt=100.0, n=1000, dt=0.01):
-    """KF-GINS increments of a level, north-pointing body at rest on the rotating Earth."""
-    from dqnav import nav
-
-    earth = nav.Earth()
-    w = earth.rate * np.array([np.cos(np.radians(lat)), 0, -np.sin(np.radians(lat))])
-    f = np.array([0, 0, -float(earth.gravity(lat, alt))])  # specific force: up
-    t = 86400.0 + dt * np.arange(1, n + 1)
-    np.savetxt(
-        path, np.column_stack([t, np.tile(w * dt, (n, 1)), np.tile(f * dt, (n, 1))]), fmt="%.17g"
-    )
-    return path
-
-
 @pytest.mark.slow
 def test_navigate_a_body_at_rest_stays_put_and_reports_reference_errors(tmp_path, capsys):
-    log = _rest_log(tmp_path / "rest.txt")
+    log = rest_log(tmp_path / "rest.txt")
     ref = tmp_path / "ref.csv"
     ref.write_text(
         "time,lat,lon,alt,VN,VE,VD,roll,pitch,heading\n"

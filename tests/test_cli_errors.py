@@ -5,24 +5,9 @@ import os
 
 import numpy as np
 import pytest
+from helpers import rate_rows, write_log
 
 from dqnav.cli import main
-
-HEADER = "time,gyro_x,gyro_y,gyro_z,accel_x,accel_y,accel_z"
-
-
-def _rows(n=30, dt=0.01):
-    t = dt * np.arange(n)
-    w = np.tile([0.01, -0.02, 0.1], (n, 1))
-    a = np.tile([0.1, 0.0, -9.8], (n, 1))
-    fmt = lambda v: ",".join(repr(float(x)) for x in v)
-    return [f"{float(ti)!r},{fmt(wi)},{fmt(ai)}" for ti, wi, ai in zip(t, w, a, strict=True)]
-
-
-def _write(tmp_path, lines, name="log.csv", header=True):
-    f = tmp_path / name
-    f.write_text("\n".join(([HEADER] if header else []) + lines) + "\n")
-    return f
 
 
 def _run(capsys, tmp_path, argv, out_name="out.csv", existing=None):
@@ -43,17 +28,17 @@ def _run(capsys, tmp_path, argv, out_name="out.csv", existing=None):
 
 
 def test_wrong_column_count(tmp_path, capsys):
-    rows = _rows()
+    rows = rate_rows()
     rows[3] = rows[3].rsplit(",", 1)[0]  # 6 fields on file line 5
-    f = _write(tmp_path, rows)
+    f = write_log(tmp_path, rows)
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
     assert f"{f}:5:" in msg and "6 fields, expected 7" in msg
 
 
 def test_non_numeric_field(tmp_path, capsys):
-    rows = _rows()
+    rows = rate_rows()
     rows[2] = rows[2].replace("-0.02", "abc", 1)
-    f = _write(tmp_path, rows)
+    f = write_log(tmp_path, rows)
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
     assert f"{f}:4:" in msg and "gyro_y" in msg and "'abc' is not a number" in msg
 
@@ -66,13 +51,13 @@ def test_empty_file(tmp_path, capsys):
 
 
 def test_header_without_data(tmp_path, capsys):
-    f = _write(tmp_path, [])
+    f = write_log(tmp_path, [])
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
     assert str(f) in msg and "no data rows" in msg
 
 
 def test_truncated_file(tmp_path, capsys):
-    f = _write(tmp_path, _rows())
+    f = write_log(tmp_path, rate_rows())
     data = f.read_bytes()
     f.write_bytes(data[: len(data) - 25])  # cut inside the last line
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
@@ -94,61 +79,61 @@ def test_garbage_named_npz(tmp_path, capsys):
 
 
 def test_non_monotonic_time(tmp_path, capsys):
-    rows = _rows()
+    rows = rate_rows()
     rows[10], rows[11] = rows[11], rows[10]  # file lines 12, 13
-    f = _write(tmp_path, rows)
+    f = write_log(tmp_path, rows)
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
     assert f"{f}:13:" in msg and "is before the previous row's" in msg and "line 12" in msg
 
 
 def test_duplicated_timestamp(tmp_path, capsys):
-    rows = _rows()
+    rows = rate_rows()
     rows[7] = rows[6]
-    f = _write(tmp_path, rows)
+    f = write_log(tmp_path, rows)
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
     assert f"{f}:9:" in msg and "repeats" in msg
 
 
 def test_gap_in_the_samples(tmp_path, capsys):
-    rows = _rows()
+    rows = rate_rows()
     del rows[10:15]  # 5 samples missing before file line 12
-    f = _write(tmp_path, rows)
+    f = write_log(tmp_path, rows)
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
     assert f"{f}:12:" in msg and "gap" in msg and "--max-gap" in msg
 
 
 @pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
 def test_non_finite_value(tmp_path, capsys, bad):
-    rows = _rows()
+    rows = rate_rows()
     fields = rows[8].split(",")
     fields[5] = bad  # accel_y on file line 10
     rows[8] = ",".join(fields)
-    f = _write(tmp_path, rows)
+    f = write_log(tmp_path, rows)
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
     assert f"{f}:10:" in msg and "accel_y" in msg and "finite" in msg
 
 
 def test_degrees_read_as_radians(tmp_path, capsys):
-    rows = _rows()
+    rows = rate_rows()
     fields = rows[15].split(",")
     fields[3] = "120.0"  # a 120 deg/s turn rate in a rad/s column, file line 17
     rows[15] = ",".join(fields)
-    f = _write(tmp_path, rows)
+    f = write_log(tmp_path, rows)
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
     assert f"{f}:17:" in msg and "--gyro-units deg/s" in msg
 
 
 def test_g_read_as_metres_per_second_squared(tmp_path, capsys):
-    rows = [r.replace("-9.8", "-1.0") for r in _rows()]
-    f = _write(tmp_path, rows)
+    rows = [r.replace("-9.8", "-1.0") for r in rate_rows()]
+    f = write_log(tmp_path, rows)
     msg = _run(capsys, tmp_path, ["attitude", str(f)])
     assert str(f) in msg and "--accel-units g" in msg
 
 
 def test_error_late_in_a_long_log_leaves_the_existing_output_untouched(tmp_path, capsys):
-    rows = _rows(3000)
+    rows = rate_rows(3000)
     rows[2500] = rows[2500].replace("-9.8", "nan")  # file line 2502, after many chunks
-    f = _write(tmp_path, rows)
+    f = write_log(tmp_path, rows)
     msg = _run(
         capsys,
         tmp_path,
@@ -164,19 +149,19 @@ def test_missing_file(tmp_path, capsys):
 
 
 def test_missing_initial_state(tmp_path, capsys):
-    f = _write(tmp_path, _rows())
+    f = write_log(tmp_path, rate_rows())
     msg = _run(capsys, tmp_path, ["navigate", str(f)])
     assert "--initial" in msg and "required" in msg
 
 
 def test_malformed_initial_state(tmp_path, capsys):
-    f = _write(tmp_path, _rows())
+    f = write_log(tmp_path, rate_rows())
     msg = _run(capsys, tmp_path, ["navigate", str(f), "--initial", "45,7,100,0,0,0,0,0"])
     assert "--initial" in msg and "9 comma-separated numbers" in msg and "got 8" in msg
 
 
 def test_bad_algorithm_spec(tmp_path, capsys):
-    f = _write(tmp_path, _rows())
+    f = write_log(tmp_path, rate_rows())
     msg = _run(capsys, tmp_path, ["attitude", str(f), "--algorithm", "lebedev:2,1,0,1,0"])
     assert "--algorithm 'lebedev:2,1,0,1,0'" in msg and "mu_1 = 0" in msg
 
@@ -185,7 +170,7 @@ def test_kf_gins_file_with_a_header_line_in_the_middle(tmp_path, capsys):
     t = 0.005 * np.arange(1, 21)
     rows = [f"{float(x)!r} 1e-5 2e-5 3e-5 1e-4 0 -0.049" for x in 431000 + t]
     rows[12] = "GPS_SOW dtheta_x dtheta_y dtheta_z dv_x dv_y dv_z"
-    f = _write(tmp_path, rows, name="imu.txt", header=False)
+    f = write_log(tmp_path, rows, name="imu.txt", header=False)
     msg = _run(capsys, tmp_path, ["attitude", str(f), "--format", "kf-gins"])
     assert f"{f}:13:" in msg and "'GPS_SOW' is not a number" in msg
 
@@ -202,7 +187,7 @@ def test_unusable_output_paths_are_refused_before_any_work(
     tmp_path, capsys, monkeypatch, option, value, words
 ):
     monkeypatch.chdir(tmp_path)
-    f = _write(tmp_path, _rows())
+    f = write_log(tmp_path, rate_rows())
     assert main(["attitude", str(f), option, value, "--no-cache"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and option in err and words in err
@@ -213,7 +198,7 @@ def test_navigate_refuses_irregular_sampling(tmp_path, capsys):
     t = 0.01 * np.arange(1, 31)
     t[20:] += 0.004  # one interval of 14 ms among 10 ms ones (file line 21)
     rows = [f"{float(x)!r} 1e-6 0 0 0 0 -0.098" for x in t]
-    f = _write(tmp_path, rows, name="imu.txt", header=False)
+    f = write_log(tmp_path, rows, name="imu.txt", header=False)
     msg = _run(capsys, tmp_path, ["navigate", str(f), "--initial", "45,7,100,0,0,0,0,0,0"])
     assert f"{f}:21:" in msg and "uniform sampling" in msg
 
@@ -232,9 +217,9 @@ def small_reads(monkeypatch):
 def test_navigate_error_late_in_a_streamed_log_leaves_the_output_untouched(
     tmp_path, capsys, small_reads
 ):
-    rows = _rows(3000)
+    rows = rate_rows(3000)
     rows[2500] = rows[2500].replace("-9.8", "nan")  # file line 2502, in the sixth read
-    f = _write(tmp_path, rows)
+    f = write_log(tmp_path, rows)
     argv = ["navigate", str(f), "--initial", "45,7,100,0,0,0,0,0,0", "--chunk-steps", "64"]
     msg = _run(capsys, tmp_path, argv, existing="an earlier result\n")
     assert f"{f}:2502:" in msg and "accel_z is nan" in msg
@@ -244,7 +229,7 @@ def test_navigate_irregular_interval_late_in_a_streamed_log(tmp_path, capsys, sm
     t = 0.01 * np.arange(1, 3001)
     t[2000:] += 0.004  # one interval of 14 ms (file line 2001), after four reads of 500 rows
     rows = [f"{float(x)!r} 1e-6 0 0 0 0 -0.098" for x in t]
-    f = _write(tmp_path, rows, name="imu.txt", header=False)
+    f = write_log(tmp_path, rows, name="imu.txt", header=False)
     argv = ["navigate", str(f), "--initial", "45,7,100,0,0,0,0,0,0", "--chunk-steps", "64"]
     msg = _run(capsys, tmp_path, argv)
     assert f"{f}:2001:" in msg and "uniform sampling" in msg

@@ -19,8 +19,7 @@ import time
 
 import numpy as np
 import pytest
-from test_cli import BOSCH, ROOT, _rest_log
-from test_cli_errors import HEADER, _rows, _write
+from helpers import BOSCH, HEADER, ROOT, rate_rows, rest_log, write_log
 
 from dqnav.cli import main
 
@@ -44,8 +43,8 @@ def _no_partial_files(directory):
 
 
 def _files(tmp_path):
-    log = _write(tmp_path, _rows(), name="log.csv")
-    nav_log = _rest_log(tmp_path / "rest.txt", n=20)
+    log = write_log(tmp_path, rate_rows(), name="log.csv")
+    nav_log = rest_log(tmp_path / "rest.txt", n=20)
     nav_ref = tmp_path / "navref.csv"
     nav_ref.write_text("time,lat,lon,alt\n86400.05,45,7,100\n86400.1,45,7,100\n")
     att_ref = tmp_path / "attref.csv"
@@ -99,7 +98,7 @@ def test_case1_an_output_resolving_to_an_input_is_refused(
 
 
 def test_case1_plot_and_files_inside_a_log_directory_are_inputs_too(tmp_path, capsys):
-    log = _write(tmp_path, _rows(), name="log.png")  # a CSV that happens to end in .png
+    log = write_log(tmp_path, rate_rows(), name="log.png")  # a CSV that happens to end in .png
     before = log.read_bytes()
     msg = _one_line_error(capsys, ["attitude", str(log), "--format", "csv", "--plot", str(log)])
     assert "--plot" in msg and "is the input LOG" in msg and log.read_bytes() == before
@@ -158,7 +157,7 @@ def test_case2_sigint_sigterm_sighup_leave_no_partial_file(tmp_path):
     for sig in sigs:
         d = tmp_path / sig.name
         d.mkdir()
-        log = _write(d, _rows(n=600), name="log.csv")
+        log = write_log(d, rate_rows(n=600), name="log.csv")
         name = "old.csv" if sig == signal.SIGTERM else "new.csv"
         if name == "old.csv":
             (d / name).write_text(previous)
@@ -207,7 +206,7 @@ def test_case3_outputs_get_the_umask_and_a_replaced_file_keeps_its_mode(
         assert main(["table", "--out", str(out), "--quiet", "--no-cache"]) == 0
     assert stat.S_IMODE(new.stat().st_mode) == 0o664  # open()'s 0o666 less the umask 002
     assert stat.S_IMODE(old.stat().st_mode) == 0o640 and old.read_text().startswith("k,I,")
-    log = _write(tmp_path, _rows(), name="log.csv")
+    log = write_log(tmp_path, rate_rows(), name="log.csv")
     for name in ("att.csv", "att.npz"):  # the streamed writer too
         assert (
             main(["attitude", str(log), "--out", str(tmp_path / name), "--quiet", "--no-cache"])
@@ -270,7 +269,7 @@ def test_case7_lines_still_read_across_every_block_boundary(tmp_path):
     without a newline included, equal to a plain parse of the file."""
     from dqnav.io import read_table
 
-    rows = _rows(n=50)
+    rows = rate_rows(n=50)
     text = HEADER + "\r\n# a comment\r\n" + "\r\n".join(rows[:25]) + "\n\n" + "\n".join(rows[25:])
     f = tmp_path / "t.csv"
     f.write_bytes(text.encode())
@@ -294,12 +293,12 @@ def test_case7_lines_still_read_across_every_block_boundary(tmp_path):
 @pytest.mark.parametrize("command", ["attitude", "navigate"])
 def test_case10_no_unit_check_never_writes_nan_rows(tmp_path, capsys, command):
     if command == "attitude":
-        rows = _rows(n=60)
+        rows = rate_rows(n=60)
         rows[40] = rows[40].replace("-0.02", "1e300", 1)  # file line 42
-        log = _write(tmp_path, rows)
+        log = write_log(tmp_path, rows)
         argv = ["attitude", str(log)]
     else:
-        log = _rest_log(tmp_path / "rest.txt", n=60)
+        log = rest_log(tmp_path / "rest.txt", n=60)
         lines = log.read_text().splitlines()
         fields = lines[40].split()
         fields[2] = "1e300"  # a Δθ of 1e300 rad on line 41
@@ -323,7 +322,7 @@ def test_case10_no_unit_check_never_writes_nan_rows(tmp_path, capsys, command):
     ],
 )
 def test_case10_navigate_reference_tables_are_value_checked(tmp_path, capsys, rows, line, words):
-    log = _rest_log(tmp_path / "rest.txt", n=20)
+    log = rest_log(tmp_path / "rest.txt", n=20)
     ref = tmp_path / "ref.csv"
     header = "time,lat,lon,alt" + (",VN,VE,VD" if len(rows[0].split(",")) > 4 else "")
     ref.write_text(
@@ -351,7 +350,7 @@ def test_case10_navigate_reference_tables_are_value_checked(tmp_path, capsys, ro
     ],
 )
 def test_case10_evaluate_reference_tables_are_value_checked(tmp_path, capsys, row, words):
-    log = _write(tmp_path, _rows())
+    log = write_log(tmp_path, rate_rows())
     ref = tmp_path / "ref.csv"
     ref.write_text(f"time,qw,qx,qy,qz\n0.05,1,0,0,0\n{row}\n")
     msg = _one_line_error(capsys, ["evaluate", str(log), "--reference", str(ref)])
@@ -377,7 +376,7 @@ def _unwritable_directory(tmp_path):
 @pytest.mark.slow
 def test_case11_an_unwritable_cache_prints_nothing_under_quiet(tmp_path):
     cache = _unwritable_directory(tmp_path)
-    log = _write(tmp_path, _rows())
+    log = write_log(tmp_path, rate_rows())
     env = dict(os.environ, DQNAV_CACHE_DIR=str(cache))
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     out = tmp_path / "out.csv"
@@ -414,7 +413,7 @@ def test_case11_an_unwritable_cache_is_not_used_one_note_without_quiet(
 
 def test_case11_a_read_only_output_directory_is_named_by_the_users_path(tmp_path, capsys):
     d = _unwritable_directory(tmp_path)
-    log = _write(tmp_path, _rows())
+    log = write_log(tmp_path, rate_rows())
     out = str(d / "out.csv")
     msg = _one_line_error(capsys, ["attitude", str(log), "--out", out])
     assert f"--out {out!r}" in msg and ".part" not in msg and "cannot write" in msg

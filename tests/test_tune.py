@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from helpers import coning_optimal_cross_with_last, coning_row, exact_solve
 
 import dqnav
 from dqnav import tune
@@ -24,44 +25,6 @@ from dqnav.tune._linalg import parse_basis as _parse_basis
 # ---------------------------------------------------------------------------------------------
 # Independent exact derivations
 # ---------------------------------------------------------------------------------------------
-
-
-def _solve(rows, rhs):
-    """Exact Gauss–Jordan solve of a square Fraction system."""
-    n = len(rhs)
-    M = [list(r) + [b] for r, b in zip(rows, rhs, strict=True)]
-    for c in range(n):
-        piv = next(r for r in range(c, n) if M[r][c] != 0)
-        M[c], M[piv] = M[piv], M[c]
-        M[c] = [v / M[c][c] for v in M[c]]
-        for r in range(n):
-            if r != c and M[r][c] != 0:
-                M[r] = [a - M[r][c] * b for a, b in zip(M[r], M[c], strict=True)]
-    return [M[r][n] for r in range(n)]
-
-
-def _coning_row(m, diag, k):
-    """λ^m coefficient (m odd ≥ 3) of the α² drift Σ_d D_d 4 sin²(λ/2) sin(dλ) − ½(kλ − sin kλ).
-
-    4 sin²(λ/2) sin(dλ) = 2 sin dλ − sin (d+1)λ − sin (d−1)λ (classical coning, p_a × p_b
-    x-component sin²α · 4 sin²(λ/2) sin((b − a)λ)); returns ({d: coefficient}, constant).
-    """
-    s = Fraction((-1) ** ((m - 1) // 2), math.factorial(m))
-    coeffs = {d: s * (2 * d**m - (d + 1) ** m - (d - 1) ** m) for d in diag}
-    const = s * Fraction(k**m, 2)  # −½(kλ − sin kλ) contributes +½ s k^m
-    return coeffs, const
-
-
-def coning_optimal_cross_with_last(n, history=0):
-    """Exact coning optimum of the cross-with-last family (pair (m, W−1) has d = W−1−m)."""
-    W = n + history
-    ds = [W - 1 - m for m in range(W - 1)]
-    rows, rhs = [], []
-    for j in range(W - 1):
-        coeffs, const = _coning_row(2 * j + 3, ds, n)
-        rows.append([coeffs[d] for d in ds])
-        rhs.append(-const)
-    return _solve(rows, rhs)
 
 
 def _poly_coeff(T, k, history, i, j):
@@ -111,7 +74,7 @@ def test_coning_cross_with_last_exact(n):
     # leading residual: the next odd power, value from the independent closed form
     m = 2 * n + 1
     W = n
-    coeffs, const = _coning_row(m, [W - 1 - q for q in range(W - 1)], n)
+    coeffs, const = coning_row(m, [W - 1 - q for q in range(W - 1)], n)
     lead = sum((coeffs[W - 1 - q] * truth[q] for q in range(W - 1)), Fraction(0)) + const
     assert res.leading.power == m and res.leading.exact == lead
     assert res.unique and res.order == m
@@ -180,7 +143,7 @@ def test_polynomial_miller_and_degree_report():
     pairs = [(0, 1), (1, 2)]  # (0, 2), the h⁴ term, is checked after (it is dependent)
     rows = [[_poly_coeff(T, 3, 0, i, j) - _poly_coeff(Z, 3, 0, i, j) for T in Ts] for i, j in pairs]
     rhs = [-_poly_coeff(Z, 3, 0, i, j) for i, j in pairs]
-    truth = _solve(rows, rhs)
+    truth = exact_solve(rows, rhs)
     assert list(res.exact) == truth == [Fraction(33, 80), Fraction(57, 80)]
     # and the third degree-2 condition ω × ω̈ holds too (degree 2 reached)
     C = [

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_tune import coning_optimal_cross_with_last
+from helpers import coning_optimal_cross_with_last
 
 from dqnav import tune
 from dqnav.taylor import _precision
