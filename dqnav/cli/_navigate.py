@@ -298,7 +298,7 @@ def _rows(piece, time):
     size = _COLUMN_ROWS[0]
     arrays = [np.asarray(x) for x in (piece.ecef, piece.velocity_ecef, piece.quaternion_eb)]
     n = len(time)
-    out = [np.zeros((0, 14))]  # (a piece without states: no rows)
+    out = []
     for a in range(0, n, size):
         part = [x[a : a + size] for x in arrays]
         m = len(part[0])
@@ -306,6 +306,8 @@ def _rows(piece, time):
             part = [np.pad(x, ((0, size - m), (0, 0)), mode="edge") for x in part]
         tr = nav.NavTrajectory(np.zeros(size, arrays[0].dtype), *part, piece.earth)
         out.append(np.asarray(c.trajectory_columns(tr), np.float64)[:m])
+    if not out:  # a piece without states: no rows
+        return np.zeros((0, len(COLUMNS)))
     return np.column_stack([time, np.concatenate(out)])
 
 
