@@ -51,7 +51,7 @@ def test_csv_rows_round_trip_bit_for_bit(arrow, monkeypatch):
     import dqnav.io._write as w
 
     if not arrow:
-        monkeypatch.setattr(w, "_arrow_csv", lambda: None)
+        monkeypatch.setattr(w, "arrow_csv", lambda: None)
     x = _values(np.random.default_rng(1))
     text = csv_rows(x)
     y = _parse_python(text)

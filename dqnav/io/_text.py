@@ -13,6 +13,7 @@ import os
 
 import numpy as np
 
+from ._arrow import arrow_csv
 from ._errors import LogError
 
 __all__ = ["TextTable", "read_table"]
@@ -181,6 +182,7 @@ class TextTable:
         """
         if self.delimiter not in (",", "\t"):
             return None
+        m = count  # whole lines; a blank one (which pyarrow skips) changes the row count
         if start < self._data_start:  # the header (and what precedes it) cut off
             skip = self._data_start - start
             if skip >= count:
@@ -188,17 +190,13 @@ class TextTable:
             cut = -1
             for _ in range(skip):
                 cut = head.find(b"\n", cut + 1)
-            head, start = head[cut + 1 :], self._data_start
+            head, start, m = head[cut + 1 :], self._data_start, count - skip
         if b"#" in head or b'"' in head:
             return None
-        m = head.count(b"\n")  # whole lines; a blank one (which pyarrow skips) changes the count
-        if m == 0:
+        arrow = arrow_csv()
+        if arrow is None:
             return None
-        try:
-            import pyarrow as pa
-            import pyarrow.csv as pc
-        except ImportError:  # pragma: no cover - pyarrow is in the io and test extras
-            return None
+        pa, pc = arrow
         names = [f"c{j}" for j in range(self.ncols)]
         try:
             table = pc.read_csv(

@@ -27,6 +27,8 @@ import stat
 
 import numpy as np
 
+from ._arrow import arrow_csv
+
 __all__ = [
     "atomic_output",
     "TableWriter",
@@ -138,23 +140,13 @@ def format_rows(rows, fmt: str, delimiter: str) -> str:
     return (line * rows.shape[0]) % tuple(rows.ravel().tolist())
 
 
-def _arrow_csv():
-    """pyarrow's csv and the table constructor, or None without pyarrow."""
-    try:
-        import pyarrow as pa
-        import pyarrow.csv as pc
-    except ImportError:  # pragma: no cover - pyarrow is in the io and test extras
-        return None
-    return pa, pc
-
-
 def csv_rows(rows) -> bytes:
-    """The CSV text (UTF-8, ``\n`` after each row, no header) of the (m, ncols) float64
+    """The CSV text (UTF-8, a newline after each row, no header) of the (m, ncols) float64
     ``rows``: each number the shortest text that reads back as the same float64 (pyarrow's
     CSV writer), or ``%.17g`` (:func:`format_rows`) without pyarrow. ``nan``, ``inf``,
     ``-inf``, ``-0`` as written by either."""
     rows = np.asarray(rows, dtype=np.float64)
-    arrow = _arrow_csv()
+    arrow = arrow_csv()
     if arrow is None or rows.shape[0] == 0 or rows.shape[1] == 0:
         return format_rows(rows, "%.17g", ",").encode("ascii")
     pa, pc = arrow
