@@ -22,6 +22,7 @@ import pytest
 import dqnav
 import dqnav.nav as nav
 from dqnav import aided
+from dqnav.aided._filter import ASSOCIATIVE_FROM
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
@@ -544,6 +545,35 @@ def test_without_measurements_the_filter_is_the_mechanisation(short):
     # gravitation nodes: a discretisation difference of ~1e-7 of the distance travelled.
     travelled = np.max(np.linalg.norm(ref - ref[0], axis=-1))
     assert d < 1e-6 * travelled, (d, travelled)
+
+
+@pytest.mark.slow
+def test_default_method_is_the_parallel_prefix_for_long_epochs(short):
+    """method=None: an epoch of at least ASSOCIATIVE_FROM sub-intervals is navigated as a
+    parallel prefix (the same program as method="associative"), unless the adjoint object
+    refuses that method (BlockedAdjoint: the scan); the two methods agree to rounding."""
+    traj, t0, problems = short
+    step = 2.0  # 40 sub-intervals of 0.05 s
+    assert step / 0.05 >= ASSOCIATIVE_FROM
+    runs = {
+        m: _one(problems, 0, t0, step=step, **kw)
+        for m, kw in {
+            "default": {},
+            "associative": {"method": "associative"},
+            "blocked": {"adjoint": dqnav.BlockedAdjoint()},
+            "scan": {"method": "scan"},
+        }.items()
+    }
+    for a, b in (("default", "associative"), ("blocked", "scan")):
+        assert np.array_equal(runs[a].trajectory.ecef, runs[b].trajectory.ecef), (a, b)
+        assert float(runs[a].log_likelihood) == float(runs[b].log_likelihood), (a, b)
+    a, b = runs["default"].trajectory, runs["scan"].trajectory
+    # Different arithmetic (the products' order), the same result to rounding.
+    dv = np.max(np.abs(np.asarray(a.velocity_ecef - b.velocity_ecef)))
+    dq = np.max(np.abs(np.asarray(a.quaternion_eb - b.quaternion_eb)))
+    assert 0 < dv < 1e-10 and dq < 1e-13, (dv, dq)
+    ll = float(runs["default"].log_likelihood)
+    assert abs(ll - float(runs["scan"].log_likelihood)) < 1e-12 * abs(ll)
 
 
 def test_position_checks_latitudes_also_under_vmap():

@@ -27,6 +27,8 @@ import numpy as np
 
 from .._jit import jit_over_algorithm
 from .._quaternion import exp_rotation, qconj, qmul, quat_to_matrix
+from ..kernels import Associative
+from ..kernels._adjoints import check_adjoint
 from ..nav import Earth, NavState, SensorErrors, navigate, rph_to_quaternion
 from ..nav._frames import ecef_to_geodetic_rad, ned_to_ecef_quaternion_rad, quaternion_to_rph
 from ..nav._validate import as_float_array, check_finite, check_positive_scalar
@@ -41,6 +43,9 @@ from ._state import AidedState, Layout, Nominal, retract, skew
 __all__ = ["run"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
+# Sub-intervals per epoch from which method=None navigates each block as a parallel prefix
+# ("associative") rather than by the sequential scan (docs/aided.md, "Performance").
+ASSOCIATIVE_FROM = 40
 
 
 # ------------------------------------------------------------------------------ set-up
@@ -582,7 +587,7 @@ def run(
     gate: float | None = None,
     joseph: bool = True,
     gravity_every: int | None = None,
-    method: str = "scan",
+    method=None,
     adjoint=None,
     mounting_rph=None,
     gyro_bias=None,
@@ -607,7 +612,12 @@ def run(
         gate: reject a sample whose normalised innovation squared νᵀS⁻¹ν exceeds this
             (χ² threshold for the kind's dimension, e.g. 16.27 for 3 at 0.1 %); None: none.
         joseph: Joseph-form covariance update (default); False: the plain (I − KH)P.
-        gravity_every, method, adjoint: passed to :func:`dqnav.nav.navigate`.
+        gravity_every, method, adjoint: passed to :func:`dqnav.nav.navigate` for each
+            epoch's block. ``method=None`` (default): ``"associative"`` (the block's chain
+            as a parallel prefix) for epochs of at least 40 sub-intervals (k·dt each) where
+            ``adjoint`` allows it, else ``"scan"``: on one run 1.7–2.5 × faster at 60–200
+            sub-intervals per epoch, the same in a vmapped batch; below, its derivatives
+            compile much longer for a small gain (docs/aided.md, "Performance").
         gyro_bias, accel_bias: initial bias estimates (3,), rad/s and m/s² (default zero; their
             1σ is the model's ``bias_sd``).
         mounting_rph: (3,) roll, pitch, yaw (degrees, z-y-x as ``rph``) of the IMU axes in
@@ -682,6 +692,9 @@ def run(
         if not gate > 0:
             raise ValueError(f"gate must be a positive χ² threshold, got {gate}")
     layout = _layout(imu, measurements)
+    if method is None:
+        ok = adjoint is None or check_adjoint(adjoint).accepts(Associative())
+        method = "associative" if ok and s * k >= ASSOCIATIVE_FROM else "scan"
 
     times = [measurement_times(m) for m in measurements]
     plan = schedule(times, t0, H, s, c, E)

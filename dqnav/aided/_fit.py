@@ -28,7 +28,9 @@ class FitResult:
 
 
 GRADIENTS = ("auto", "forward", "reverse")
-FORWARD_UP_TO = 16  # parameters: "auto" takes forward mode up to this many
+# Parameters up to which "auto" takes forward mode: its run time per parameter overtakes the
+# reverse pass beyond about four (docs/aided.md, "Learning the noise model").
+FORWARD_UP_TO = 4
 
 # The compiled value-and-gradient of the objectives fit has seen: objective (held weakly,
 # so that its data go when the caller drops it) → {(mode, the parameters' structure): fn}.
@@ -63,7 +65,7 @@ def fit(
         optimizer: an optax GradientTransformation to use instead of Adam.
         gradient: ``"forward"`` (one tangent pass per parameter, ``jax.jacfwd``),
             ``"reverse"`` (``jax.value_and_grad``) or ``"auto"``: forward mode for up to
-            16 parameters (every element of every leaf counts), else reverse. Both give the
+            4 parameters (every element of every leaf counts), else reverse. Both give the
             same gradient to rounding.
 
     Returns:
