@@ -8,9 +8,10 @@ filter epoch), float64, the cores this process is given:
 2. ``--mc`` Monte Carlo runs: one vmapped ``aided.run`` call against pyins running them one
    after another. pyins is timed on ``--pyins-runs`` of them and its time scaled to ``--mc``
    (its runs are independent and sequential, so its time is linear in their number);
-3. the gradient of the log-likelihood (wrt the noise model) against the forward run of the
-   log-likelihood, the two timed alternately (best of ``--reps`` each), their compile times
-   (trace included) apart.
+3. the gradient of the log-likelihood (wrt the gyro noise) against the forward run of the
+   log-likelihood, in reverse mode (``jax.grad``) and in forward mode (``jax.jvp``, what
+   ``aided.fit`` takes for a few parameters), timed alternately (best of ``--reps`` each),
+   their compile times (trace included) apart.
 
     python experiments/benchmark_aided.py [--mc 100] [--pyins-runs 3]
 
@@ -84,20 +85,26 @@ def main(argv=None):
     compile_mc = time.perf_counter() - tic
     t_mc = _best(lambda: jax.block_until_ready(batch(dth, dv, x0, lla)), args.reps)
 
-    ll = jax.jit(lambda arw: one(dth[0], dv[0], x_0, lla[0], arw).log_likelihood)
-    grad = jax.jit(jax.grad(lambda arw: one(dth[0], dv[0], x_0, lla[0], arw).log_likelihood))
+    def loglik(arw):
+        return one(dth[0], dv[0], x_0, lla[0], arw).log_likelihood
+
+    ll = jax.jit(loglik)
+    grad = jax.jit(jax.grad(loglik))
+    # The same derivative in forward mode (one tangent): what aided.fit takes for a few
+    # parameters.
+    tangent = jax.jit(lambda arw: jax.jvp(loglik, (arw,), (jnp.ones_like(arw),))[1])
     arw = jnp.asarray(imu_m.gyro_noise)
-    tic = time.perf_counter()
-    jax.block_until_ready(ll(arw))
-    compile_fwd = time.perf_counter() - tic
-    tic = time.perf_counter()
-    jax.block_until_ready(grad(arw))
-    compile_grad = time.perf_counter() - tic
-    # Alternately, so that a change of the machine's load hits both alike.
-    t_fwd = t_grad = float("inf")
+    compile_s = {}
+    for name, f in (("fwd", ll), ("grad", grad), ("jvp", tangent)):
+        tic = time.perf_counter()
+        jax.block_until_ready(f(arw))
+        compile_s[name] = time.perf_counter() - tic
+    # Alternately, so that a change of the machine's load hits all alike.
+    t_fwd = t_grad = t_jvp = float("inf")
     for _ in range(max(args.reps, 5)):
         t_fwd = min(t_fwd, _best(lambda: jax.block_until_ready(ll(arw)), 1))
         t_grad = min(t_grad, _best(lambda: jax.block_until_ready(grad(arw)), 1))
+        t_jvp = min(t_jvp, _best(lambda: jax.block_until_ready(tangent(arw)), 1))
 
     t_pyins = []
     for p in problems[: args.pyins_runs]:
@@ -130,7 +137,7 @@ def main(argv=None):
             pyins_s=float("nan"),
             ratio=float("nan"),
             target="",
-            compile_s=compile_fwd,
+            compile_s=compile_s["fwd"],
         ),
         dict(
             row="gradient of log L / forward",
@@ -138,7 +145,15 @@ def main(argv=None):
             pyins_s=float("nan"),
             ratio=t_fwd / t_grad,
             target=">= 0.2",
-            compile_s=compile_grad,
+            compile_s=compile_s["grad"],
+        ),
+        dict(
+            row="the same derivative in forward mode (jvp) / forward",
+            dqnav_s=t_jvp,
+            pyins_s=float("nan"),
+            ratio=t_fwd / t_jvp,
+            target="",
+            compile_s=compile_s["jvp"],
         ),
     ]
     RESULTS.mkdir(exist_ok=True)
