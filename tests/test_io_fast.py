@@ -106,6 +106,15 @@ CASES = {
     "comments first": "# x\n# y\na,b\n1,2\n3,4\n",
     "comment inside": "a,b\n1,2\n# c\n3,4\n",
     "NUL byte": "a,b\n1,2\x00\n3,4\n",
+    "spaces": "a b\n1 2\n3 4\n",
+    "spaces, CRLF": "a b\r\n1 2\r\n3 4\r\n",
+    "spaces, aligned": "a b\n1  2\n3 4\n",
+    "spaces, leading": "a b\n 1 2\n3 4\n",
+    "spaces, trailing": "a b\n1 2 \n3 4\n",
+    "spaces, a tab": "a b\n1 2\n3\t4\n",
+    "spaces, a field short": "a b\n1 2\n3\n",
+    "spaces, a word": "a b\n1 2\n3 x\n",
+    "spaces, a comma": "a b\n1 2\n3,5 4\n",
 }
 
 
@@ -127,11 +136,13 @@ def test_text_table_fast_path_as_the_line_by_line_one(name, tmp_path):
     assert repr(a) == repr(b)  # the same values (NaN included), or the same error and line
 
 
-def test_text_table_fast_path_is_taken_and_exact(tmp_path, monkeypatch):
+@pytest.mark.parametrize("sep", [b",", b" "])
+def test_text_table_fast_path_is_taken_and_exact(sep, tmp_path, monkeypatch):
+    """Comma- and single-space-separated (KF-GINS') tables of plain numbers: pyarrow only."""
     x = _values(np.random.default_rng(3), m=5000, n=4)
     x = np.where(np.isfinite(x), x, 1.0)
     path = tmp_path / "big.csv"
-    path.write_bytes(b"# a comment\nt,a,b,c\n" + csv_rows(x))
+    path.write_bytes(b"# a comment\nt,a,b,c\n".replace(b",", sep) + csv_rows(x).replace(b",", sep))
 
     def refuse(*a, **k):
         raise AssertionError("np.loadtxt called: the pyarrow path was not taken")

@@ -176,12 +176,17 @@ class TextTable:
         """(values, line numbers) of a block of whole lines parsed by pyarrow's CSV reader
         (C++, multithreaded: a 720 000-row log in a fifth of :func:`numpy.loadtxt`'s time), or
         None where that path does not apply or the block is not plain numbers in ``ncols``
-        columns: no pyarrow, space-delimited, comments, blank or header lines, an empty or
-        quoted field, a row of another length, anything not a number. The caller then parses
-        the block line by line as without pyarrow (the same values; its errors name the line).
+        columns: no pyarrow, comments, blank or header lines, an empty or quoted field, a row
+        of another length, anything not a number, and in a whitespace-separated table any
+        run of blanks other than one space between fields. The caller then parses the block
+        line by line as without pyarrow (the same values; its errors name the line).
         """
-        if self.delimiter not in (",", "\t"):
+        if self.delimiter not in (",", "\t", " "):
             return None
+        if self.delimiter == " " and (
+            b"  " in head or b"\t" in head or b" \n" in head or b"\n " in head or head[:1] == b" "
+        ):
+            return None  # runs of whitespace (aligned columns): split line by line
         m = count  # whole lines; a blank one (which pyarrow skips) changes the row count
         if start < self._data_start:  # the header (and what precedes it) cut off
             skip = self._data_start - start
