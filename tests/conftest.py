@@ -67,6 +67,9 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+# The CLI's own persistent cache (in-process CLI tests): the session's, not the user's
+# ~/.cache/dqnav (tests that check the cache set their own).
+os.environ.setdefault("DQNAV_CACHE_DIR", os.environ["JAX_COMPILATION_CACHE_DIR"])
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
