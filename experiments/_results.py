@@ -21,12 +21,18 @@ RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 MAX_MD_ROWS = 40
 
 
-def markdown_table(rows, keys=None) -> list[str]:
-    """Lines of a Markdown table of dict rows (columns: ``keys``, default the first row's)."""
+def markdown_table(rows, keys=None, digits: int | None = None) -> list[str]:
+    """Lines of a Markdown table of dict rows (columns: ``keys``, default the first row's);
+    ``digits``: floats shown to that many significant digits (default: in full)."""
     if not rows:
         return ["(no rows)"]
     keys = list(rows[0]) if keys is None else list(keys)
-    cell = lambda v: str(v).replace("|", "\\|").replace("\n", " ")  # noqa: E731
+
+    def cell(v):
+        if digits is not None and isinstance(v, float):
+            v = f"{v:.{digits}g}"
+        return str(v).replace("|", "\\|").replace("\n", " ")
+
     lines = ["| " + " | ".join(map(cell, keys)) + " |", "|" + "---|" * len(keys)]
     lines += ["| " + " | ".join(cell(r.get(k, "")) for k in keys) + " |" for r in rows]
     return lines
@@ -87,6 +93,7 @@ def write_markdown(
     max_rows: int = MAX_MD_ROWS,
     directory=None,
     machine_line: str | None = None,
+    digits: int | None = None,
 ):
     """Write results/<stem>.md: the summary of a table whose rows are in <stem>.csv.
 
@@ -94,7 +101,7 @@ def write_markdown(
     table when it has more than ``max_rows`` rows (default: its first ``max_rows`` rows).
     ``command`` defaults to the running script's command line, ``title`` to the first line of
     its docstring, ``machine_line`` to :func:`machine` (pass it when the rows were computed
-    elsewhere, as :func:`rewrite_markdown` does).
+    elsewhere, as :func:`rewrite_markdown` does), ``digits`` to :func:`markdown_table`.
     """
     directory = pathlib.Path(directory or RESULTS)
     directory.mkdir(parents=True, exist_ok=True)
@@ -119,7 +126,7 @@ def write_markdown(
         lines.append("")
         if heading:
             lines += [f"**{heading}**", ""]
-        lines += markdown_table(table)
+        lines += markdown_table(table, digits=digits)
     (directory / f"{stem}.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
@@ -128,7 +135,7 @@ def write_table(rows, stem: str, skip=("result",), **markdown):
 
     Keys named in ``skip`` (e.g. the fitted result objects kept for plotting) are left out;
     ``markdown`` goes to :func:`write_markdown` (``title``, ``command``, ``notes``,
-    ``summary``, ``max_rows``).
+    ``summary``, ``max_rows``, ``digits``).
     """
     RESULTS.mkdir(exist_ok=True)
     keys = [k for k in rows[0] if k not in skip]

@@ -17,14 +17,10 @@ writes experiments/results/aided_methods.csv and .md.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
-import os
 import pathlib
 import sys
 import time
-
-import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
@@ -43,7 +39,7 @@ def main(argv=None):
 
     jax.config.update("jax_enable_x64", True)
     import aided_vs_pyins as avp
-    from _results import RESULTS
+    from _results import write_table
 
     import dqnav
     from dqnav import aided
@@ -58,10 +54,7 @@ def main(argv=None):
     a0 = jnp.asarray(imu_m.gyro_noise)
 
     def measure(u):
-        # The first row is the algorithm's past data: split it too (any increments will do).
-        dth = np.repeat(dth_all / u, u, axis=1)
-        dv = np.repeat(dv_all / u, u, axis=1)
-        dt = dt_all / u
+        dth, dv, dt = avp.split_increments(dth_all, dv_all, dt_all, u)
 
         def one(d, v, x, g, arw, method):
             imu = dataclasses.replace(imu_m, gyro_noise=arw)
@@ -126,29 +119,15 @@ def main(argv=None):
 
     rows = [r for u in args.splits for r in measure(u)]
 
-    RESULTS.mkdir(exist_ok=True)
-    with open(RESULTS / "aided_methods.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    lines = [
-        "# aided_methods: aided.run's epoch navigation, method scan vs associative",
-        "",
-        f"{os.cpu_count()} CPUs, float64, best of {args.reps}, timed alternately in one "
-        "process; compile times include tracing.",
-        "",
-        "| sub-intervals per epoch | row | scan s | associative s | scan / associative "
-        "| compile s (scan / associative) |",
-        "|---:|---|---:|---:|---:|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['sub_intervals']} | {r['row']} | {r['scan_s']:.4f} | "
-            f"{r['associative_s']:.4f} | {r['speedup']:.2f} | "
-            f"{r['scan_compile_s']:.1f} / {r['associative_compile_s']:.1f} |"
-        )
-    (RESULTS / "aided_methods.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_table(
+        rows,
+        "aided_methods",
+        notes=[
+            "Float64, best of the repetitions, timed alternately in one process; compile "
+            "times include tracing."
+        ],
+        digits=4,
+    )
 
 
 if __name__ == "__main__":

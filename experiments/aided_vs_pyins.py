@@ -131,6 +131,16 @@ def dqnav_inputs(problems):
 ROWS_PVA = ["lat", "lon", "alt", "VN", "VE", "VD", "roll", "pitch", "heading"]
 
 
+def split_increments(dth, dv, dt, parts: int):
+    """The increments (..., n, 3) at ``parts`` times the rate, the same motion: each row split
+    into ``parts`` equal rows (the algorithm's past-data row too: any increments will do)."""
+    return (
+        np.repeat(dth / parts, parts, axis=-2),
+        np.repeat(dv / parts, parts, axis=-2),
+        dt / parts,
+    )
+
+
 def run_dqnav(problems, t0: float, *, smooth: bool = False, algorithm=None):
     """dqnav.aided.run on every problem in one vmapped call; returns the batched result."""
     import jax

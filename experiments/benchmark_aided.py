@@ -21,8 +21,6 @@ writes experiments/results/benchmark_aided.csv and .md.
 from __future__ import annotations
 
 import argparse
-import csv
-import os
 import pathlib
 import sys
 import time
@@ -53,7 +51,7 @@ def main(argv=None):
 
     jax.config.update("jax_enable_x64", True)
     import aided_vs_pyins as avp
-    from _results import RESULTS
+    from _results import write_table
 
     import dqnav
     from dqnav import aided
@@ -156,28 +154,16 @@ def main(argv=None):
             compile_s=compile_s["jvp"],
         ),
     ]
-    RESULTS.mkdir(exist_ok=True)
-    with open(RESULTS / "benchmark_aided.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    lines = [
-        "# benchmark_aided: dqnav.aided vs pyins run_feedback_filter (monte_carlo problem)",
-        "",
-        f"{os.cpu_count()} CPUs, float64, best of {args.reps}; pyins timed on "
-        f"{args.pyins_runs} run(s), its {args.mc}-run time scaled from their mean; forward and "
-        "gradient of log L timed alternately; compile times include tracing.",
-        "",
-        "| row | dqnav s | pyins s | ratio | target | dqnav compile s |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['row']} | {r['dqnav_s']:.3g} | {r['pyins_s']:.3g} | "
-            f"{r['ratio']:.3g} | {r['target']} | {r['compile_s']:.3g} |"
-        )
-    (RESULTS / "benchmark_aided.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_table(
+        rows,
+        "benchmark_aided",
+        notes=[
+            f"Float64, best of {args.reps}; pyins timed on {args.pyins_runs} run(s), its "
+            f"{args.mc}-run time scaled from their mean; forward and gradient of log L timed "
+            "alternately; compile times include tracing."
+        ],
+        digits=3,
+    )
 
 
 if __name__ == "__main__":

@@ -17,14 +17,10 @@ writes experiments/results/fit_gradient_modes.csv and .md.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
-import os
 import pathlib
 import sys
 import time
-
-import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
@@ -51,7 +47,7 @@ def main(argv=None):
 
     jax.config.update("jax_enable_x64", True)
     import aided_vs_pyins as avp
-    from _results import RESULTS
+    from _results import write_table
 
     import dqnav
     from dqnav import aided
@@ -65,9 +61,7 @@ def main(argv=None):
     start = {k: float(getattr(imu_m, k)) for k in NAMES[1:]} | {"sd": avp.GNSS_SD}
 
     def measure(u):
-        dth = np.repeat(dth1[0] / u, u, axis=0)
-        dv = np.repeat(dv1[0] / u, u, axis=0)
-        dt = dt1 / u
+        dth, dv, dt = avp.split_increments(dth1[0], dv1[0], dt1, u)
 
         def loglik(p):
             imu = dataclasses.replace(imu_m, **{k: v for k, v in p.items() if k != "sd"})
@@ -119,29 +113,15 @@ def main(argv=None):
         return out
 
     rows = [r for u in args.splits for r in measure(u)]
-    RESULTS.mkdir(exist_ok=True)
-    with open(RESULTS / "fit_gradient_modes.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    lines = [
-        "# fit_gradient_modes: aided.fit's value and gradient, forward vs reverse mode",
-        "",
-        f"{os.cpu_count()} CPUs, float64, best of {args.reps}, timed alternately in one "
-        "process; first call = trace + compile + one run.",
-        "",
-        "| sub-intervals per epoch | parameters | forward s | reverse s | reverse / forward "
-        "| first call s (forward / reverse) |",
-        "|---:|---:|---:|---:|---:|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['sub_intervals']} | {r['parameters']} | {r['forward_s']:.3f} | "
-            f"{r['reverse_s']:.3f} | {r['reverse_over_forward']:.2f} | "
-            f"{r['forward_first_s']:.1f} / {r['reverse_first_s']:.1f} |"
-        )
-    (RESULTS / "fit_gradient_modes.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_table(
+        rows,
+        "fit_gradient_modes",
+        notes=[
+            "Float64, best of the repetitions, timed alternately in one process; first "
+            "call = trace + compile + one run."
+        ],
+        digits=4,
+    )
 
 
 if __name__ == "__main__":
