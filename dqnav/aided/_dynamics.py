@@ -25,7 +25,7 @@ from ..nav._earth import geodetic_trig
 from ._model import ImuModel
 from ._state import Layout, skew
 
-__all__ = ["gravity_ecef", "gravity_gradient", "error_dynamics", "discretise"]
+__all__ = ["gravity_ecef", "gravity_gradient", "error_dynamics", "transition", "discretise"]
 
 
 def gravity_ecef(earth, r):
@@ -131,11 +131,16 @@ def error_dynamics(layout: Layout, imu: ImuModel, earth, r, v, C, omega, force, 
     return F, Q
 
 
-def discretise(F, Q, dt):
-    """(Φ, Q_d) over dt: Φ = exp(F dt) to third order, Q_d by the trapezoidal rule."""
+def transition(F, dt):
+    """Φ = exp(F dt) to third order, (n, n)."""
     A = F * dt
     A2 = A @ A
     eye = jnp.eye(F.shape[0], dtype=F.dtype)
-    Phi = eye + A + 0.5 * A2 + (A2 @ A) / 6.0
+    return eye + A + 0.5 * A2 + (A2 @ A) / 6.0
+
+
+def discretise(F, Q, dt):
+    """(Φ, Q_d) over dt: Φ = exp(F dt) to third order, Q_d by the trapezoidal rule."""
+    Phi = transition(F, dt)
     Qd = 0.5 * (Phi @ Q @ Phi.T + Q) * dt
     return Phi, 0.5 * (Qd + Qd.T)

@@ -32,7 +32,7 @@ from ..kernels._adjoints import check_adjoint
 from ..nav import Earth, NavState, SensorErrors, navigate, rph_to_quaternion
 from ..nav._frames import ecef_to_geodetic_rad, ned_to_ecef_quaternion_rad, quaternion_to_rph
 from ..nav._validate import as_float_array, check_finite, check_positive_scalar
-from ._dynamics import discretise, error_dynamics, gravity_ecef
+from ._dynamics import discretise, error_dynamics, gravity_ecef, transition
 from ._measurements import Measurement, measurement_times
 from ._model import ImuModel, InitialCovariance
 from ._result import AidedResult, outputs
@@ -198,11 +198,13 @@ def _update(r0, Hm, sd, dim, dx, P, gate, joseph: bool):
     K = jax.scipy.linalg.cho_solve((L, True), PHt.T).T
     K = jnp.where(accept, K, jnp.zeros_like(K))
     dx = dx + K @ r0
+    # (I − K H) applied as rank-m corrections, O(n² m) instead of the O(n³) of a formed
+    # I − K H: U P = P − K (H P), then the Joseph form (U P) Uᵀ + K R Kᵀ, or P − K H P.
+    UP = P - K @ PHt.T
     if joseph:
-        U = jnp.eye(P.shape[0], dtype=P.dtype) - K @ Hm
-        P = U @ P @ U.T + K @ R @ K.T
+        P = UP - (UP @ Hm.T) @ K.T + (K * (sd * sd)) @ K.T
     else:
-        P = P - K @ Hm @ P
+        P = UP
     P = 0.5 * (P + P.T)
     ll = -0.5 * (nis + 2.0 * jnp.sum(jnp.log(jnp.diagonal(L))) + dim * _LOG_2PI)
     ll = jnp.where(accept, ll, jnp.zeros_like(ll))
@@ -229,9 +231,15 @@ def _propagate(F, Qc, state, gap):
 
     def go(state):
         dx, P, acc = state
-        Phi, Qd = discretise(F, Qc, gap)
-        P = Phi @ P @ Phi.T + Qd
-        if acc is not None:
+        if acc is None:
+            Phi = transition(F, gap)
+            # Φ P Φᵀ + ½ (Φ Q Φᵀ + Q) Δt as one congruence: Φ (P + ½ Q Δt) Φᵀ + ½ Q Δt
+            # (the same Q_d as discretise's, two n³ products fewer).
+            half = 0.25 * (Qc + Qc.T) * gap
+            P = Phi @ (P + half) @ Phi.T + half
+        else:
+            Phi, Qd = discretise(F, Qc, gap)
+            P = Phi @ P @ Phi.T + Qd
             Pa, Qa = acc
             acc = (Phi @ Pa, Phi @ Qa @ Phi.T + Qd)
         return Phi @ dx, 0.5 * (P + P.T), acc
