@@ -259,7 +259,13 @@ def test_log_likelihood_gradient_matches_central_differences(short):
         sd=jnp.asarray(2.0),
         lever=jnp.array([0.3, -0.2, -1.0]),
     )
+    # Every leaf strongly typed, as the perturbed copies below are (a weakly typed scalar such
+    # as jnp.asarray(300.0) would make each perturbed key a new signature: one compilation per
+    # key instead of one for all).
+    p = {key: jnp.asarray(np.asarray(v, np.float64)) for key, v in p.items()}
     g = jax.grad(loglik)(p)
+    # The differences' 48 evaluations through one compiled program.
+    value = jax.jit(loglik)
     SCALE = {"dr": 1.0, "lever": 0.3, "lever_v": 0.3}
     CHECK = {"gs": (1, 2), "dr": (2,), "lever": (0,), "lever_v": (1,)}
     for key in p:
@@ -274,9 +280,9 @@ def test_log_likelihood_gradient_matches_central_differences(short):
             vu[idx] += h
             vd[idx] -= h
             up[key], dn[key] = jnp.asarray(vu), jnp.asarray(vd)
-            fd1 = (float(loglik(up)) - float(loglik(dn))) / (2 * h)
+            fd1 = (float(value(up)) - float(value(dn))) / (2 * h)
             up[key], dn[key] = jnp.asarray(v + (vu - v) / 2), jnp.asarray(v + (vd - v) / 2)
-            fd2 = (float(loglik(up)) - float(loglik(dn))) / h
+            fd2 = (float(value(up)) - float(value(dn))) / h
             fd = (4 * fd2 - fd1) / 3  # Richardson: truncation O(h⁴)
             ad = float(np.asarray(g[key])[idx])
             assert abs(ad - fd) <= 2e-4 * abs(fd) + 1e-3, (key, idx, ad, fd)
