@@ -25,7 +25,13 @@ from ..nav._earth import geodetic_trig
 from ._model import ImuModel
 from ._state import Layout, skew
 
-__all__ = ["gravity_ecef", "gravity_gradient", "error_dynamics", "transition", "discretise"]
+__all__ = [
+    "gravity_ecef",
+    "gravity_gradient",
+    "error_dynamics",
+    "discretise",
+    "propagate_covariance",
+]
 
 
 def gravity_ecef(earth, r):
@@ -131,16 +137,17 @@ def error_dynamics(layout: Layout, imu: ImuModel, earth, r, v, C, omega, force, 
     return F, Q
 
 
-def transition(F, dt):
-    """Φ = exp(F dt) to third order, (n, n)."""
+def discretise(F, Q, dt):
+    """(Φ, ½ Q dt) over dt: Φ = exp(F dt) to third order and half the interval's noise, whose
+    trapezoidal Q_d = Φ (½ Q dt) Φᵀ + ½ Q dt enters with :func:`propagate_covariance`."""
     A = F * dt
     A2 = A @ A
     eye = jnp.eye(F.shape[0], dtype=F.dtype)
-    return eye + A + 0.5 * A2 + (A2 @ A) / 6.0
+    Phi = eye + A + 0.5 * A2 + (A2 @ A) / 6.0
+    return Phi, 0.25 * (Q + Q.T) * dt
 
 
-def discretise(F, Q, dt):
-    """(Φ, Q_d) over dt: Φ = exp(F dt) to third order, Q_d by the trapezoidal rule."""
-    Phi = transition(F, dt)
-    Qd = 0.5 * (Phi @ Q @ Phi.T + Q) * dt
-    return Phi, 0.5 * (Qd + Qd.T)
+def propagate_covariance(Phi, half, P):
+    """Φ P Φᵀ + Q_d with the trapezoidal Q_d = Φ H Φᵀ + H (H = ½ Q dt from
+    :func:`discretise`), as one congruence Φ (P + H) Φᵀ + H."""
+    return Phi @ (P + half) @ Phi.T + half

@@ -32,7 +32,7 @@ from ..kernels._adjoints import check_adjoint
 from ..nav import Earth, NavState, SensorErrors, navigate, rph_to_quaternion
 from ..nav._frames import ecef_to_geodetic_rad, ned_to_ecef_quaternion_rad, quaternion_to_rph
 from ..nav._validate import as_float_array, check_finite, check_positive_scalar
-from ._dynamics import discretise, error_dynamics, gravity_ecef, transition
+from ._dynamics import discretise, error_dynamics, gravity_ecef, propagate_covariance
 from ._measurements import Measurement, measurement_times
 from ._model import ImuModel, InitialCovariance
 from ._result import AidedResult, outputs
@@ -231,17 +231,11 @@ def _propagate(F, Qc, state, gap):
 
     def go(state):
         dx, P, acc = state
-        if acc is None:
-            Phi = transition(F, gap)
-            # Φ P Φᵀ + ½ (Φ Q Φᵀ + Q) Δt as one congruence: Φ (P + ½ Q Δt) Φᵀ + ½ Q Δt
-            # (the same Q_d as discretise's, two n³ products fewer).
-            half = 0.25 * (Qc + Qc.T) * gap
-            P = Phi @ (P + half) @ Phi.T + half
-        else:
-            Phi, Qd = discretise(F, Qc, gap)
-            P = Phi @ P @ Phi.T + Qd
+        Phi, half = discretise(F, Qc, gap)
+        P = propagate_covariance(Phi, half, P)
+        if acc is not None:
             Pa, Qa = acc
-            acc = (Phi @ Pa, Phi @ Qa @ Phi.T + Qd)
+            acc = (Phi @ Pa, propagate_covariance(Phi, half, Qa))
         return Phi @ dx, 0.5 * (P + P.T), acc
 
     return jax.lax.cond(gap > 0, go, lambda state: state, state)
