@@ -81,6 +81,14 @@ def problem(run: int, traj_true, imu_true):
     return dict(imu=imu, gnss=gnss, pva0=pva0, gyro=gp, accel=ap)
 
 
+def make_problems(runs: int, duration: float = 600.0):
+    """(truth, t0, [problem(i) for i < runs]): the true trajectory, its start time and the
+    first ``runs`` runs' inputs (:func:`truth`, :func:`problem`)."""
+    traj_true, imu_true = truth(duration)
+    runs_ = [problem(i, traj_true, imu_true) for i in range(runs)]
+    return traj_true, float(traj_true.index[0]), runs_
+
+
 def run_pyins(p):
     """pyins' run_feedback_filter on one problem (the notebook's settings)."""
     from pyins import filters, measurements, strapdown
@@ -220,9 +228,7 @@ def main(argv=None):
     jax.config.update("jax_enable_x64", True)
     from _results import RESULTS
 
-    traj_true, imu_true = truth()
-    t0 = float(traj_true.index[0])
-    problems = [problem(i, traj_true, imu_true) for i in range(args.runs)]
+    traj_true, t0, problems = make_problems(args.runs)
     tic = time.perf_counter()
     res_d = run_dqnav(problems, t0, smooth=True)
     jax.block_until_ready(res_d.trajectory.ecef)

@@ -56,9 +56,7 @@ def main(argv=None):
     import dqnav
     from dqnav import aided
 
-    traj, imu_true = avp.truth()
-    t0 = float(traj.index[0])
-    problems = [avp.problem(i, traj, imu_true) for i in range(args.mc)]
+    _, t0, problems = avp.make_problems(args.mc)
     alg = dqnav.lebedev(1, 1, 0, 0, -1)
     imu_m, P0 = avp.dqnav_model()
     dth, dv, dt, x0, gnss_t, lla = avp.dqnav_inputs(problems)

@@ -52,11 +52,10 @@ def main(argv=None):
     import dqnav
     from dqnav import aided
 
-    traj, imu_true = avp.truth()
-    t0 = float(traj.index[0])
+    _, t0, problems = avp.make_problems(1)
     alg = dqnav.lebedev(1, 1, 0, 0, -1)
     imu_m, P0 = avp.dqnav_model()
-    dth1, dv1, dt1, x0, gnss_t, lla = avp.dqnav_inputs([avp.problem(0, traj, imu_true)])
+    dth1, dv1, dt1, x0, gnss_t, lla = avp.dqnav_inputs(problems)
     x_0 = jax.tree_util.tree_map(lambda a: a[0], x0)
     start = {k: float(getattr(imu_m, k)) for k in NAMES[1:]} | {"sd": avp.GNSS_SD}
 

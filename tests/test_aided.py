@@ -36,9 +36,7 @@ ALG = dqnav.lebedev(1, 1, 0, 0, -1)
 @pytest.fixture(scope="module")
 def short():
     """The monte_carlo problem over its first 60 s: truth and three runs' inputs."""
-    traj, imu = avp.truth(duration=60.0)
-    problems = [avp.problem(i, traj, imu) for i in range(3)]
-    return traj, float(traj.index[0]), problems
+    return avp.make_problems(3, duration=60.0)
 
 
 def _one(problems, i, t0, *, shift=0.0, gnss_sd=avp.GNSS_SD, **kw):
@@ -292,9 +290,7 @@ def test_log_likelihood_gradient_matches_central_differences(short):
 @pytest.fixture(scope="module")
 def monte_carlo():
     """20 runs of the full 600 s problem in one vmapped call (filter and smoother)."""
-    traj, imu = avp.truth()
-    t0 = float(traj.index[0])
-    problems = [avp.problem(i, traj, imu) for i in range(20)]
+    traj, t0, problems = avp.make_problems(20)
     return traj, t0, problems, avp.run_dqnav(problems, t0, smooth=True)
 
 
